@@ -1,0 +1,179 @@
+"""The boundary between the MAVLink services and the autopilot.
+
+MAVLink services (``sitl/mavlink/*``) decode messages and call an
+``AutopilotPort``; they read the vehicle through a ``VehicleStatus`` snapshot.
+The autopilot (``sitl/autopilot.py``) knows nothing of MAVLink encodings:
+modes are ``FlightMode`` values, positions are NED metres or degrees, and every
+request returns a ``CommandResult`` carrying the reason for a refusal.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from controllers.setpoints import Setpoint
+
+
+class FlightMode(enum.Enum):
+    """PX4 flight modes as (main_mode, sub_mode) of PX4's custom_mode."""
+
+    MANUAL = (1, 0)
+    ALTCTL = (2, 0)
+    POSCTL = (3, 0)
+    AUTO_READY = (4, 1)
+    AUTO_TAKEOFF = (4, 2)
+    AUTO_LOITER = (4, 3)
+    AUTO_MISSION = (4, 4)
+    AUTO_RTL = (4, 5)
+    AUTO_LAND = (4, 6)
+    ACRO = (5, 0)
+    OFFBOARD = (6, 0)
+    STABILIZED = (7, 0)
+
+    @property
+    def custom_mode(self) -> int:
+        main, sub = self.value
+        return (sub << 24) | (main << 16)
+
+    @classmethod
+    def from_main_sub(cls, main: int, sub: int) -> FlightMode | None:
+        for mode in cls:
+            if mode.value == (main, sub):
+                return mode
+        # PX4 accepts AUTO with sub 0 as AUTO.LOITER-equivalent? It does not: unknown.
+        return None
+
+
+class LandedState(enum.IntEnum):
+    """MAV_LANDED_STATE values."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class Outcome(enum.Enum):
+    ACCEPTED = "accepted"
+    DENIED = "denied"  # refused now, with a reason (MAV_RESULT_DENIED)
+    TEMPORARILY_REJECTED = "temporarily_rejected"
+    UNSUPPORTED = "unsupported"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True, slots=True)
+class CommandResult:
+    outcome: Outcome
+    reason: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome is Outcome.ACCEPTED
+
+    @staticmethod
+    def accepted() -> CommandResult:
+        return CommandResult(Outcome.ACCEPTED)
+
+    @staticmethod
+    def denied(reason: str) -> CommandResult:
+        return CommandResult(Outcome.DENIED, reason)
+
+
+@dataclass(frozen=True, slots=True)
+class GeoPoint:
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class MissionItem:
+    """A decoded mission item (MISSION_ITEM_INT), frames already resolved.
+
+    ``command`` is the MAV_CMD number; ``params`` are param1..param4; for NAV
+    items ``lat_deg``/``lon_deg``/``alt_m`` with ``alt_relative`` telling
+    whether alt is above home (frames 3/6) or AMSL (0/5).
+    """
+
+    seq: int
+    command: int
+    params: tuple[float, float, float, float]
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    alt_relative: bool = True
+    autocontinue: bool = True
+
+
+@dataclass(slots=True)
+class VehicleStatus:
+    """Snapshot the telemetry services encode; truth or estimate, NED/FRD/SI."""
+
+    t_s: float
+    armed: bool
+    mode: FlightMode
+    landed_state: LandedState
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    q_wxyz: np.ndarray
+    rate_frd_rad_s: np.ndarray
+    accel_frd_m_s2: np.ndarray
+    position: GeoPoint  # global position of the vehicle
+    home: GeoPoint | None
+    battery_v: float
+    battery_remaining_pct: float
+    battery_current_a: float
+    gps_fix_type: int  # MAVLink GPS_FIX_TYPE (3 = 3D)
+    gps_satellites: int
+    motor_cmd_01: np.ndarray  # per motor 0..1 for ACTUATOR_OUTPUT_STATUS
+    mission_current_seq: int = 0
+    mission_count: int = 0
+    mission_state: int = 0  # MISSION_STATE enum
+    sensors_healthy: bool = True
+    prearm_ok: bool = True
+    setpoint_pos_ned_m: np.ndarray | None = None
+    events: list[str] = field(default_factory=list)
+
+
+class AutopilotPort(Protocol):
+    """What the MAVLink services may ask of the autopilot. Times are sim seconds."""
+
+    def status(self) -> VehicleStatus: ...
+
+    def arm(self, t_s: float) -> CommandResult: ...
+
+    def disarm(self, t_s: float, force: bool = False) -> CommandResult: ...
+
+    def set_mode(self, mode: FlightMode, t_s: float) -> CommandResult: ...
+
+    def takeoff(self, t_s: float, alt_rel_m: float | None = None) -> CommandResult: ...
+
+    def land(self, t_s: float) -> CommandResult: ...
+
+    def reposition(self, target: GeoPoint, yaw_rad: float | None, t_s: float) -> CommandResult: ...
+
+    def change_speed(self, speed_m_s: float, t_s: float) -> CommandResult: ...
+
+    def offboard_setpoint(self, setpoint: Setpoint, t_s: float) -> None: ...
+
+    def manual_input(self, x: float, y: float, z: float, r: float, t_s: float) -> None:
+        """Sticks: x pitch/forward, y roll/right, r yaw in [-1, 1]; z throttle in [0, 1]."""
+        ...
+
+    def gcs_heartbeat(self, t_s: float) -> None: ...
+
+    def set_mission(self, items: list[MissionItem]) -> CommandResult: ...
+
+    def set_mission_current(self, seq: int) -> CommandResult: ...
+
+    def param_changed(self, name: str, value: float) -> None: ...
+
+    def pop_events(self) -> list[tuple[str, int, str]]:
+        """(kind, severity, text) since the last call: kind 'statustext',
+        'mission_item_reached' (text = seq), 'mode', 'armed'."""
+        ...
