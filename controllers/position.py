@@ -1,0 +1,417 @@
+"""Outer loops of paper 001's cascade: altitude PID (eq. 28-30) and x-y position
+PID with the yaw rotation of eq. 32, in NED.
+
+Mapping from the paper's NWU (z up) to NED (docs/cascade.md):
+
+* altitude: e_d = d_ref − d (down positive), a_down_cmd = a_ff + K_p e_d + K_i ∫e_d
+  + K_d (v_ref − v). Eq. 28's F_d = mg + m(...) becomes
+  thrust_n = m (g − a_down_cmd) / (cos φ cos θ); the tilt division is an addition to
+  the paper (``tilt_compensation``), off gives the paper's law exactly.
+* horizontal: from small-angle R(φ, θ, ψ) with thrust along −z_body,
+  a_n ≈ −g (θ cos ψ + φ sin ψ), a_e ≈ −g (θ sin ψ − φ cos ψ), whose inverse is
+  θ_d = −(a_n cos ψ + a_e sin ψ)/g, φ_d = (−a_n sin ψ + a_e cos ψ)/g: rotate the
+  command into the heading frame, forward acceleration needs nose down, rightward
+  needs right side down.
+
+All run-time code is float arithmetic; gains come in frozen dataclasses.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from controllers.airframe import Airframe
+from controllers.attitude import AttitudeTarget
+from controllers.frames import quat_to_euler
+from controllers.setpoints import TrajectorySetpoint, VehicleEstimate
+
+
+def _check(name: str, value: float, *, positive: bool = False) -> None:
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    if positive and value <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {value}")
+    if not positive and value < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value}")
+
+
+def _sat(x: float, lim: float) -> float:
+    return lim if x > lim else (-lim if x < -lim else x)
+
+
+def design_pid_double_integrator(
+    natural_freq_rad_s: float, damping: float, integral_pole_rad_s: float
+) -> tuple[float, float, float]:
+    """(kp, ki, kd) for ẍ = u with u = kp e + ki ∫e + kd ė (ė = −ẋ for a fixed ref).
+
+    Places s³ + kd s² + kp s + ki at (s² + 2ζω s + ω²)(s + p). A small p puts the
+    PI zero −ki/kp near −p, so the integral adds little overshoot.
+    """
+    for name, v in (
+        ("natural_freq_rad_s", natural_freq_rad_s),
+        ("damping", damping),
+        ("integral_pole_rad_s", integral_pole_rad_s),
+    ):
+        _check(name, v, positive=name != "integral_pole_rad_s")
+    w, z, p = natural_freq_rad_s, damping, integral_pole_rad_s
+    return w * w + 2.0 * z * w * p, w * w * p, 2.0 * z * w + p
+
+
+class _AxisPID:
+    """Minimal PID local to this module (conditional-integration anti-windup).
+
+    Kept tiny on purpose so it can be swapped for ``controllers.pid`` once that
+    lands; the derivative is given (a velocity error), not differentiated.
+    """
+
+    __slots__ = ("integral", "integral_max", "kd", "ki", "kp")
+
+    def __init__(self, kp: float, ki: float, kd: float, integral_max: float) -> None:
+        self.kp, self.ki, self.kd, self.integral_max = kp, ki, kd, integral_max
+        self.integral = 0.0
+
+    def output(self, err: float, err_rate: float) -> float:
+        return self.kp * err + self.ki * self.integral + self.kd * err_rate
+
+    def integrate(self, err: float, dt_s: float) -> None:
+        self.integral = _sat(self.integral + err * dt_s, self.integral_max)
+
+
+@dataclass(frozen=True)
+class AltitudeGains:
+    """Eq. 28-30 in NED. Accelerations per metre etc.; thrust limits in N."""
+
+    kp_1_s2: float
+    ki_1_s3: float
+    kd_1_s: float
+    thrust_min_n: float
+    thrust_max_n: float
+    err_max_m: float = 1.0  # eq. 29
+    integral_max_m_s: float = 2.0  # bounds K_i ∫e (anti-windup)
+    tilt_compensation: bool = True
+    # The tilt division is capped so a near-flip does not ask for unbounded thrust.
+    min_cos_tilt: float = 0.5
+
+    def __post_init__(self) -> None:
+        for n in ("kp_1_s2", "ki_1_s3", "kd_1_s", "thrust_min_n"):
+            _check(n, getattr(self, n))
+        for n in ("thrust_max_n", "err_max_m", "integral_max_m_s", "min_cos_tilt"):
+            _check(n, getattr(self, n), positive=True)
+        if self.thrust_min_n >= self.thrust_max_n:
+            raise ValueError(
+                f"thrust_min_n ({self.thrust_min_n}) must be < thrust_max_n ({self.thrust_max_n})"
+            )
+        if self.min_cos_tilt > 1.0:
+            raise ValueError(f"min_cos_tilt must be in (0, 1], got {self.min_cos_tilt}")
+
+
+def default_altitude_gains(airframe: Airframe) -> AltitudeGains:
+    """ω_n = 2 rad/s, ζ = 0.8, integral pole 0.3 rad/s; thrust in [10 %, 90 %] of max."""
+    kp, ki, kd = design_pid_double_integrator(2.0, 0.8, 0.3)
+    t_max = airframe.max_thrust_n()
+    return AltitudeGains(kp, ki, kd, thrust_min_n=0.1 * t_max, thrust_max_n=0.9 * t_max)
+
+
+class AltitudeController:
+    """Collective thrust [N, positive up the body −z axis] from the down error."""
+
+    def __init__(self, gains: AltitudeGains, mass_kg: float, gravity_m_s2: float = 9.81) -> None:
+        _check("mass_kg", mass_kg, positive=True)
+        _check("gravity_m_s2", gravity_m_s2, positive=True)
+        self.mass_kg = mass_kg
+        self.gravity_m_s2 = gravity_m_s2
+        self._pid = _AxisPID(0.0, 0.0, 0.0, 0.0)
+        self.set_gains(gains)
+
+    def set_gains(self, gains: AltitudeGains) -> None:
+        self.gains = gains
+        self._pid.kp, self._pid.ki, self._pid.kd = gains.kp_1_s2, gains.ki_1_s3, gains.kd_1_s
+        self._pid.integral_max = gains.integral_max_m_s
+
+    def reset(self) -> None:
+        self._pid.integral = 0.0
+
+    def accel_down_cmd(
+        self,
+        down_m: float,
+        vel_down_m_s: float,
+        down_ref_m: float,
+        vel_down_ref_m_s: float = 0.0,
+        acc_down_ff_m_s2: float = 0.0,
+    ) -> float:
+        """Commanded down acceleration (m/s²) before the thrust conversion."""
+        e = 0.0 if math.isnan(down_ref_m) else _sat(down_ref_m - down_m, self.gains.err_max_m)
+        return acc_down_ff_m_s2 + self._pid.output(e, vel_down_ref_m_s - vel_down_m_s)
+
+    def update(
+        self,
+        down_m: float,
+        vel_down_m_s: float,
+        down_ref_m: float,
+        dt_s: float,
+        vel_down_ref_m_s: float = 0.0,
+        acc_down_ff_m_s2: float = 0.0,
+        cos_tilt: float = 1.0,
+    ) -> float:
+        """Thrust in N. A NaN ``down_ref_m`` tracks ``vel_down_ref_m_s`` only."""
+        g = self.gains
+        e = 0.0 if math.isnan(down_ref_m) else _sat(down_ref_m - down_m, g.err_max_m)
+        a_down = acc_down_ff_m_s2 + self._pid.output(e, vel_down_ref_m_s - vel_down_m_s)
+        thrust = self.mass_kg * (self.gravity_m_s2 - a_down)
+        if g.tilt_compensation:
+            thrust /= max(cos_tilt, g.min_cos_tilt)
+        # Conditional integration: freeze the integral while saturated in the
+        # direction the error would push it further.
+        if thrust > g.thrust_max_n:
+            thrust = g.thrust_max_n
+            if e < 0.0:  # wants to climb (up = −down) and cannot
+                e = 0.0
+        elif thrust < g.thrust_min_n:
+            thrust = g.thrust_min_n
+            if e > 0.0:
+                e = 0.0
+        self._pid.integrate(e, dt_s)
+        return thrust
+
+
+@dataclass(frozen=True)
+class HorizontalGains:
+    """Per-axis (north, east) PID of the saturated eq. 31-32 law."""
+
+    kp_1_s2: float
+    ki_1_s3: float
+    kd_1_s: float
+    err_max_m: float = 2.0
+    integral_max_m_s: float = 2.0
+    tilt_max_rad: float = math.radians(30.0)  # Θ_min/max
+
+    def __post_init__(self) -> None:
+        for n in ("kp_1_s2", "ki_1_s3", "kd_1_s"):
+            _check(n, getattr(self, n))
+        for n in ("err_max_m", "integral_max_m_s", "tilt_max_rad"):
+            _check(n, getattr(self, n), positive=True)
+        if self.tilt_max_rad >= math.pi / 2:
+            raise ValueError(f"tilt_max_rad must be < π/2, got {self.tilt_max_rad}")
+
+
+def default_horizontal_gains() -> HorizontalGains:
+    """ω_n = 1.2 rad/s, ζ = 0.85, integral pole 0.2 rad/s: a decade below the
+    attitude loop (ω_n ≈ 7 rad/s) so the cascade separation holds."""
+    kp, ki, kd = design_pid_double_integrator(1.2, 0.85, 0.2)
+    return HorizontalGains(kp, ki, kd)
+
+
+def tilt_from_accel(
+    acc_north_m_s2: float, acc_east_m_s2: float, yaw_rad: float, gravity_m_s2: float = 9.81
+) -> tuple[float, float]:
+    """Eq. 32 in NED/FRD (small angle): (roll, pitch) in rad giving (a_n, a_e)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    a_fwd = c * acc_north_m_s2 + s * acc_east_m_s2
+    a_right = -s * acc_north_m_s2 + c * acc_east_m_s2
+    return a_right / gravity_m_s2, -a_fwd / gravity_m_s2
+
+
+def thrust_vector_to_attitude(
+    acc_ned_m_s2: Sequence[float], yaw_rad: float, mass_kg: float, gravity_m_s2: float = 9.81
+) -> tuple[float, float, float]:
+    """Exact inversion: (roll, pitch, thrust_n) whose thrust gives ``acc_ned_m_s2``.
+
+    The body z axis (down) is aligned with −(a − g e_d); the heading is then fixed
+    by ``yaw_rad`` (ZYX Euler), as in PX4 ``bodyzToAttitude``.
+    """
+    fx, fy, fz = (
+        float(acc_ned_m_s2[0]),
+        float(acc_ned_m_s2[1]),
+        float(acc_ned_m_s2[2]) - gravity_m_s2,
+    )
+    f = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if f < 1e-9:
+        return 0.0, 0.0, 0.0
+    # b3 = −f/|f|, expressed in the yaw-rotated (heading) frame.
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    b3x = -(c * fx + s * fy) / f
+    b3y = -(-s * fx + c * fy) / f
+    b3z = -fz / f
+    # R = Rz(ψ) Ry(θ) Rx(φ) → third column in the heading frame is
+    # (cos φ sin θ, −sin φ, cos φ cos θ).
+    roll = math.asin(max(-1.0, min(1.0, -b3y)))
+    pitch = math.atan2(b3x, b3z)
+    return roll, pitch, mass_kg * f
+
+
+class HorizontalPositionController:
+    """North/east PID → desired accelerations → (roll, pitch) via eq. 32."""
+
+    def __init__(self, gains: HorizontalGains, gravity_m_s2: float = 9.81) -> None:
+        _check("gravity_m_s2", gravity_m_s2, positive=True)
+        self.gravity_m_s2 = gravity_m_s2
+        self._pid_n = _AxisPID(0.0, 0.0, 0.0, 0.0)
+        self._pid_e = _AxisPID(0.0, 0.0, 0.0, 0.0)
+        self.set_gains(gains)
+
+    def set_gains(self, gains: HorizontalGains) -> None:
+        self.gains = gains
+        for pid in (self._pid_n, self._pid_e):
+            pid.kp, pid.ki, pid.kd = gains.kp_1_s2, gains.ki_1_s3, gains.kd_1_s
+            pid.integral_max = gains.integral_max_m_s
+
+    def reset(self) -> None:
+        self._pid_n.integral = 0.0
+        self._pid_e.integral = 0.0
+
+    def accel_cmd(
+        self,
+        pos_ne_m: tuple[float, float],
+        vel_ne_m_s: tuple[float, float],
+        pos_ref_ne_m: tuple[float, float],
+        dt_s: float,
+        vel_ref_ne_m_s: tuple[float, float] = (0.0, 0.0),
+        acc_ff_ne_m_s2: tuple[float, float] = (0.0, 0.0),
+    ) -> tuple[float, float]:
+        """Desired (a_n, a_e) in m/s²; a NaN reference component tracks velocity only."""
+        emax = self.gains.err_max_m
+        out: list[float] = [0.0, 0.0]
+        for i, pid in enumerate((self._pid_n, self._pid_e)):
+            ref = pos_ref_ne_m[i]
+            e = 0.0 if math.isnan(ref) else _sat(ref - pos_ne_m[i], emax)
+            out[i] = acc_ff_ne_m_s2[i] + pid.output(e, vel_ref_ne_m_s[i] - vel_ne_m_s[i])
+            pid.integrate(e, dt_s)
+        return out[0], out[1]
+
+    def update(
+        self,
+        pos_ne_m: tuple[float, float],
+        vel_ne_m_s: tuple[float, float],
+        yaw_rad: float,
+        pos_ref_ne_m: tuple[float, float],
+        dt_s: float,
+        vel_ref_ne_m_s: tuple[float, float] = (0.0, 0.0),
+        acc_ff_ne_m_s2: tuple[float, float] = (0.0, 0.0),
+    ) -> tuple[float, float]:
+        """Desired (roll, pitch) in rad, each saturated to ±tilt_max_rad."""
+        a_n, a_e = self.accel_cmd(
+            pos_ne_m, vel_ne_m_s, pos_ref_ne_m, dt_s, vel_ref_ne_m_s, acc_ff_ne_m_s2
+        )
+        roll, pitch = tilt_from_accel(a_n, a_e, yaw_rad, self.gravity_m_s2)
+        lim = self.gains.tilt_max_rad
+        return _sat(roll, lim), _sat(pitch, lim)
+
+
+class PositionController:
+    """Altitude + horizontal stages together: TrajectorySetpoint → AttitudeTarget.
+
+    ``exact_tilt=False`` (default) is the paper's small-angle law; ``True`` inverts
+    the full thrust vector (``thrust_vector_to_attitude``), limiting the tilt by
+    shrinking the horizontal acceleration. Eq. 32 uses the measured yaw, as the
+    paper's simulation does (its §IV: "instead of ψ_ref, ψ_mes is used").
+    """
+
+    def __init__(
+        self,
+        airframe: Airframe,
+        altitude_gains: AltitudeGains | None = None,
+        horizontal_gains: HorizontalGains | None = None,
+        exact_tilt: bool = False,
+    ) -> None:
+        self.airframe = airframe
+        g = airframe.gravity_m_s2
+        self.altitude = AltitudeController(
+            default_altitude_gains(airframe) if altitude_gains is None else altitude_gains,
+            airframe.mass_kg,
+            g,
+        )
+        self.horizontal = HorizontalPositionController(
+            default_horizontal_gains() if horizontal_gains is None else horizontal_gains, g
+        )
+        self.exact_tilt = exact_tilt
+        self._last_yaw_sp_rad: float | None = None
+
+    def reset(self) -> None:
+        self.altitude.reset()
+        self.horizontal.reset()
+        self._last_yaw_sp_rad = None
+
+    def update(
+        self, estimate: VehicleEstimate, setpoint: TrajectorySetpoint, dt_s: float
+    ) -> AttitudeTarget:
+        if not (dt_s > 0.0 and math.isfinite(dt_s)):
+            raise ValueError(f"dt_s must be finite and > 0, got {dt_s}")
+        p, v = estimate.pos_ned_m, estimate.vel_ned_m_s
+        roll_m, pitch_m, yaw_m = quat_to_euler(estimate.q_wxyz.tolist())
+        pr = setpoint.pos_ned_m
+        vr = (0.0, 0.0, 0.0) if setpoint.vel_ned_m_s is None else setpoint.vel_ned_m_s
+        ar = (0.0, 0.0, 0.0) if setpoint.acc_ned_m_s2 is None else setpoint.acc_ned_m_s2
+        # A NaN feed-forward component means "not given".
+        vr = tuple(0.0 if math.isnan(float(x)) else float(x) for x in vr)
+        ar = tuple(0.0 if math.isnan(float(x)) else float(x) for x in ar)
+        yaw_rate_ff = 0.0 if setpoint.yaw_rate_rad_s is None else float(setpoint.yaw_rate_rad_s)
+        if math.isnan(yaw_rate_ff):
+            yaw_rate_ff = 0.0
+        yaw_sp = setpoint.yaw_rad
+        if yaw_sp is None or math.isnan(yaw_sp):
+            # No heading given: hold the last one (first call: the current heading),
+            # advanced by the yaw-rate command so the attitude loop does not fight it.
+            last = yaw_m if self._last_yaw_sp_rad is None else self._last_yaw_sp_rad
+            yaw_sp = (last + yaw_rate_ff * dt_s + math.pi) % (2.0 * math.pi) - math.pi
+        self._last_yaw_sp_rad = yaw_sp
+        g = self.airframe.gravity_m_s2
+        alt = self.altitude
+        hor = self.horizontal
+
+        if setpoint.tilt_rp_rad is not None:
+            roll_sp, pitch_sp = setpoint.tilt_rp_rad
+            lim = hor.gains.tilt_max_rad
+            roll_sp, pitch_sp = _sat(float(roll_sp), lim), _sat(float(pitch_sp), lim)
+            thrust = alt.update(
+                float(p[2]),
+                float(v[2]),
+                float(pr[2]),
+                dt_s,
+                vr[2],
+                ar[2],
+                math.cos(roll_sp) * math.cos(pitch_sp),
+            )
+            return AttitudeTarget(roll_sp, pitch_sp, yaw_sp, thrust, yaw_rate_ff)
+
+        pos_ne = (float(p[0]), float(p[1]))
+        vel_ne = (float(v[0]), float(v[1]))
+        ref_ne = (float(pr[0]), float(pr[1]))
+        if not self.exact_tilt:
+            roll_sp, pitch_sp = hor.update(
+                pos_ne, vel_ne, yaw_m, ref_ne, dt_s, (vr[0], vr[1]), (ar[0], ar[1])
+            )
+            thrust = alt.update(
+                float(p[2]),
+                float(v[2]),
+                float(pr[2]),
+                dt_s,
+                vr[2],
+                ar[2],
+                math.cos(roll_m) * math.cos(pitch_m),
+            )
+            return AttitudeTarget(roll_sp, pitch_sp, yaw_sp, thrust, yaw_rate_ff)
+
+        a_n, a_e = hor.accel_cmd(pos_ne, vel_ne, ref_ne, dt_s, (vr[0], vr[1]), (ar[0], ar[1]))
+        a_d = alt.accel_down_cmd(float(p[2]), float(v[2]), float(pr[2]), vr[2], ar[2])
+        lift = max(g - a_d, 0.1 * g)  # keep the thrust pointing up
+        a_h = math.hypot(a_n, a_e)
+        a_h_max = lift * math.tan(hor.gains.tilt_max_rad)
+        if a_h > a_h_max:
+            a_n, a_e = a_n * a_h_max / a_h, a_e * a_h_max / a_h
+        roll_sp, pitch_sp, _ = thrust_vector_to_attitude(
+            (a_n, a_e, g - lift), yaw_m, self.airframe.mass_kg, g
+        )
+        # Vertical thrust bounds and anti-windup come from the altitude stage, fed
+        # the tilt the exact law asks for.
+        thrust = alt.update(
+            float(p[2]),
+            float(v[2]),
+            float(pr[2]),
+            dt_s,
+            vr[2],
+            ar[2],
+            math.cos(roll_sp) * math.cos(pitch_sp),
+        )
+        return AttitudeTarget(roll_sp, pitch_sp, yaw_sp, thrust, yaw_rate_ff)
