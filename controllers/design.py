@@ -1,0 +1,399 @@
+"""Rate-loop gain design from a specification (design time only; run time takes numbers).
+
+Model (paper 000 eq. 12-14): after L_I and an exact L_IVA each axis is an integrator,
+ω̇ = θ·u_r with θ1 = 2l/I_x, θ1' = 2l/I_y and θ2 = 4κ/I_z (κ = θ̃b/θ̃a). The classical
+baseline sees the same integrator scaled by the hover tangent dF/du = 2θa(u_op − θc).
+Optionally the ESC+motor lag 1/(τs + 1) (paper 001 eq. 47) is appended.
+
+A PI u_r = kp·(b·r − y) + ki/s·(r − y) closes the loop to (eq. 18-19 with b)
+
+    Y/R = θ(b·kp·s + ki) / (s² + θ·kp·s + θ·ki),
+
+and matching M_ref(s) = s² + 2ζΩs + Ω² gives kp = 2ζΩ/θ, ki = Ω²/θ (paper 000 §5.1).
+With b = 1 (the paper) the zero at −ki/kp = −Ω/(2ζ) adds overshoot; for ζ = 1 the choice
+b = 1/2 puts the zero on the double pole −Ω and the response becomes first order,
+y = 1 − e^{−Ωt}, whose 5 % settling time is −ln(0.05)/Ω ≈ 3/Ω, the paper's own rule.
+
+Discretisation is by emulation: the PI by Tustin, the plant by zero-order hold, at Ts;
+overshoot and settling come from the discrete closed-loop step response.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import control
+import numpy as np
+import scipy.signal
+
+from controllers.airframe import Airframe
+from controllers.rate import RateGains
+
+PlantModel = Literal["iva", "tangent"]
+AXIS_NAMES = ("x (roll rate, paper r1)", "y (pitch rate, paper r2)", "z (yaw rate, paper r3)")
+
+
+class DesignError(ValueError):
+    """A specification or gain set that no design here can meet or accept."""
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    overshoot_pct: float
+    settling_5pct_s: float
+    final_value: float
+
+
+def step_metrics(
+    t_s: np.ndarray, y: np.ndarray, final_value: float | None = None, band: float = 0.05
+) -> StepMetrics:
+    """Percent overshoot and settling time (last exit from ±band·|y_f|) of a step response.
+
+    The exit instant is linearly interpolated between samples; a response still
+    outside the band at the last sample has settling time ``inf``.
+    """
+    t = np.asarray(t_s, dtype=float)
+    yy = np.asarray(y, dtype=float)
+    if t.ndim != 1 or t.shape != yy.shape or t.size < 2:
+        raise ValueError("t_s and y must be 1-D arrays of equal length ≥ 2")
+    yf = float(yy[-1]) if final_value is None else float(final_value)
+    if yf == 0.0 or not math.isfinite(yf):
+        raise ValueError(f"final value must be finite and non-zero, got {yf}")
+    if not 0.0 < band < 1.0:
+        raise ValueError(f"band must be in (0, 1), got {band}")
+    overshoot = max(0.0, (float(np.max(yy * np.sign(yf))) - abs(yf)) / abs(yf) * 100.0)
+    err = np.abs(yy - yf) - band * abs(yf)
+    outside = np.nonzero(err > 0.0)[0]
+    if outside.size == 0:
+        settling = float(t[0])
+    elif outside[-1] == t.size - 1:
+        settling = math.inf
+    else:
+        k = int(outside[-1])
+        e0, e1 = float(err[k]), float(err[k + 1])
+        frac = e0 / (e0 - e1) if e0 != e1 else 1.0
+        settling = float(t[k] + frac * (t[k + 1] - t[k]))
+    return StepMetrics(overshoot, settling, yf)
+
+
+@dataclass(frozen=True)
+class RateDesign:
+    """A PI rate design on the linear model and what it achieves there."""
+
+    axis: int
+    plant: PlantModel
+    theta: float
+    """Plant gain θ: rad/s² per unit of u_r (N per motor for "iva", PPM for "tangent")."""
+    zeta: float
+    omega_rad_s: float
+    setpoint_weight: float
+    ts_s: float
+    kp: float
+    ki: float
+    kp_discrete: float
+    """Parallel-form gains of the Tustin PI, C(z) = Kp + Ki·Ts/2·(z+1)/(z−1)."""
+    ki_discrete: float
+    pi_num_z: tuple[float, float]
+    """Tustin PI as (b0·z + b1)/(z − 1)."""
+    poles_s: tuple[complex, ...]
+    zero_s: float | None
+    poles_z: tuple[complex, ...]
+    """Closed-loop poles of Tustin PI + ZOH plant (no motor lag)."""
+    poles_z_tustin: tuple[complex, ...]
+    """Tustin images (1 + sTs/2)/(1 − sTs/2) of ``poles_s``, for comparison."""
+    overshoot_pct: float
+    settling_5pct_s: float
+    motor_tau_s: float
+    overshoot_pct_with_lag: float
+    settling_5pct_s_with_lag: float
+
+    @property
+    def ki_over_kp(self) -> float:
+        return self.ki / self.kp
+
+    def meets(self, settling_s: float, overshoot_pct: float, with_lag: bool = True) -> bool:
+        ok = self.overshoot_pct <= overshoot_pct and self.settling_5pct_s <= settling_s
+        if with_lag:
+            ok = (
+                ok
+                and self.overshoot_pct_with_lag <= overshoot_pct
+                and self.settling_5pct_s_with_lag <= settling_s
+            )
+        return ok
+
+
+def _check_pos(name: str, v: float) -> None:
+    if not (math.isfinite(v) and v > 0.0):
+        raise DesignError(f"{name} must be a positive finite number, got {v!r}")
+
+
+def _check_axis(axis: int) -> None:
+    if axis not in (0, 1, 2):
+        raise DesignError(f"axis must be 0 (ω_x), 1 (ω_y) or 2 (ω_z), got {axis!r}")
+
+
+def hover_tangent_slope_n_per_unit(airframe: Airframe) -> float:
+    """dF/du of one motor at the hover operating point P_op (nominal voltage)."""
+    return (
+        2.0 * airframe.theta_a_n_per_unit2 * (airframe.hover_command_unit() - airframe.theta_c_unit)
+    )
+
+
+def plant_gain(airframe: Airframe, axis: int, plant: PlantModel = "iva") -> float:
+    """θ of ω̇ = θ·u_r on the decoupled linear model (eq. 12-14)."""
+    _check_axis(axis)
+    kappa = airframe.theta_b_nm_per_unit2 / airframe.theta_a_n_per_unit2
+    ix, iy, iz = airframe.inertia_kg_m2
+    theta = (
+        2.0 * airframe.arm_length_m / ix,
+        2.0 * airframe.arm_length_m / iy,
+        4.0 * kappa / iz,
+    )[axis]
+    if plant == "iva":
+        return theta
+    if plant == "tangent":
+        return theta * hover_tangent_slope_n_per_unit(airframe)
+    raise DesignError(f"plant must be 'iva' or 'tangent', got {plant!r}")
+
+
+def _tf_coeffs(sys: control.TransferFunction) -> tuple[np.ndarray, np.ndarray]:
+    num, den = control.tfdata(sys)
+    return np.atleast_1d(np.squeeze(num[0][0])), np.atleast_1d(np.squeeze(den[0][0]))
+
+
+def _closed_loop_z(
+    theta: float, kp: float, ki: float, b: float, ts_s: float, tau_s: float
+) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    """Discrete Y/R of Tustin PI (P on b·r − y) around the ZOH-sampled plant."""
+    plant_den = [1.0, 0.0] if tau_s <= 0.0 else [tau_s, 1.0, 0.0]
+    pn, pd = _tf_coeffs(control.sample_system(control.tf([theta], plant_den), ts_s, "zoh"))
+    cn, cd = _tf_coeffs(control.sample_system(control.tf([kp, ki], [1.0, 0.0]), ts_s, "tustin"))
+    fn, fd = _tf_coeffs(control.sample_system(control.tf([b * kp, ki], [1.0, 0.0]), ts_s, "tustin"))
+    # Both Tustin PIs share the integrator pole z = 1; normalise to (c0 z + c1)/(z − 1).
+    cn, fn = cn / cd[0], fn / fd[0]
+    if not np.allclose(cd / cd[0], [1.0, -1.0]) or not np.allclose(fd / fd[0], [1.0, -1.0]):
+        raise DesignError("internal: Tustin PI denominator is not z − 1")
+    cn = np.pad(cn, (2 - cn.size, 0))
+    fn = np.pad(fn, (2 - fn.size, 0))
+    num = np.polymul(fn, pn)
+    den = np.polyadd(np.polymul([1.0, -1.0], pd), np.polymul(cn, pn))
+    return num, den, (float(cn[0]), float(cn[1]))
+
+
+def _step_of(num: np.ndarray, den: np.ndarray, ts_s: float) -> StepMetrics:
+    poles = np.roots(den)
+    rmax = float(np.max(np.abs(poles)))
+    if rmax >= 1.0:
+        raise DesignError(f"closed loop is unstable on the sampled model (|z|max = {rmax:.4f})")
+    slowest_s = -ts_s / math.log(rmax) if rmax > 0.0 else ts_s
+    n = int(min(max(20.0 * slowest_s, 3.0) / ts_s, 200_000))
+    b = np.concatenate([np.zeros(den.size - num.size), num])
+    y = scipy.signal.lfilter(b, den, np.ones(n))
+    dc = float(np.polyval(num, 1.0) / np.polyval(den, 1.0))
+    return step_metrics(np.arange(n) * ts_s, np.asarray(y), dc)
+
+
+def design_pi_rate(
+    airframe: Airframe,
+    zeta: float,
+    omega_rad_s: float,
+    axis: int,
+    ts_s: float = 0.004,
+    *,
+    setpoint_weight: float = 1.0,
+    plant: PlantModel = "iva",
+    motor_tau_s: float | None = None,
+) -> RateDesign:
+    """Paper 000 §5.1 pole placement: match s² + θkp·s + θki to s² + 2ζΩs + Ω².
+
+    ``motor_tau_s`` (default: the airframe's) only affects the "with lag" figures.
+    """
+    _check_pos("zeta", zeta)
+    _check_pos("omega_rad_s", omega_rad_s)
+    _check_pos("ts_s", ts_s)
+    _check_axis(axis)
+    if not (math.isfinite(setpoint_weight) and 0.0 <= setpoint_weight <= 1.0):
+        raise DesignError(f"setpoint_weight b must be in [0, 1], got {setpoint_weight!r}")
+    tau = airframe.motor_tau_s if motor_tau_s is None else motor_tau_s
+    if not (math.isfinite(tau) and tau >= 0.0):
+        raise DesignError(f"motor_tau_s must be ≥ 0 s, got {tau!r}")
+    if omega_rad_s * ts_s >= 0.5:
+        raise DesignError(
+            f"Ω·Ts = {omega_rad_s * ts_s:.3f} ≥ 0.5: Ω = {omega_rad_s} rad/s is too fast to "
+            f"emulate at Ts = {ts_s} s; lower Ω or the sample time"
+        )
+    theta = plant_gain(airframe, axis, plant)
+    kp = 2.0 * zeta * omega_rad_s / theta
+    ki = omega_rad_s**2 / theta
+    poles_s = tuple(complex(p) for p in np.roots([1.0, theta * kp, theta * ki]))
+    zero_s = -ki / (setpoint_weight * kp) if setpoint_weight > 0.0 else None
+    num, den, pi_num = _closed_loop_z(theta, kp, ki, setpoint_weight, ts_s, 0.0)
+    m = _step_of(num, den, ts_s)
+    if tau > 0.0:
+        num_l, den_l, _ = _closed_loop_z(theta, kp, ki, setpoint_weight, ts_s, tau)
+        m_lag = _step_of(num_l, den_l, ts_s)
+    else:
+        m_lag = m
+    half = ts_s / 2.0
+    return RateDesign(
+        axis=axis,
+        plant=plant,
+        theta=theta,
+        zeta=zeta,
+        omega_rad_s=omega_rad_s,
+        setpoint_weight=setpoint_weight,
+        ts_s=ts_s,
+        kp=kp,
+        ki=ki,
+        kp_discrete=(pi_num[0] - pi_num[1]) / 2.0,
+        ki_discrete=(pi_num[0] + pi_num[1]) / ts_s,
+        pi_num_z=pi_num,
+        poles_s=poles_s,
+        zero_s=zero_s,
+        poles_z=tuple(complex(p) for p in np.roots(den)),
+        poles_z_tustin=tuple(complex((1 + p * half) / (1 - p * half)) for p in poles_s),
+        overshoot_pct=m.overshoot_pct,
+        settling_5pct_s=m.settling_5pct_s,
+        motor_tau_s=tau,
+        overshoot_pct_with_lag=m_lag.overshoot_pct,
+        settling_5pct_s_with_lag=m_lag.settling_5pct_s,
+    )
+
+
+def second_order_from_spec(settling_s: float, overshoot_pct: float) -> tuple[float, float]:
+    """(ζ, Ω) of the textbook rules: P.O. = 100·exp(−ζπ/√(1−ζ²)), T_s5% = 3/(ζΩ).
+
+    A "negligible" overshoot (≤ 0) gives ζ = 1, as paper 000 §5.1 selects.
+    """
+    _check_pos("settling_s", settling_s)
+    if not (math.isfinite(overshoot_pct) and overshoot_pct < 100.0):
+        raise DesignError(f"overshoot_pct must be finite and < 100, got {overshoot_pct!r}")
+    if overshoot_pct <= 0.0:
+        zeta = 1.0
+    else:
+        ln_po = math.log(overshoot_pct / 100.0)
+        zeta = -ln_po / math.sqrt(math.pi**2 + ln_po**2)
+    return zeta, 3.0 / (zeta * settling_s)
+
+
+def design_pi_rate_from_spec(
+    airframe: Airframe,
+    settling_s: float,
+    overshoot_pct: float,
+    axis: int,
+    ts_s: float = 0.004,
+    *,
+    plant: PlantModel = "iva",
+) -> RateDesign:
+    """Paper 000's procedure: spec → (ζ, Ω) by second-order rules → pole placement, b = 1.
+
+    It ignores the closed-loop zero, so the result need not meet the spec it came from.
+    """
+    zeta, omega = second_order_from_spec(settling_s, overshoot_pct)
+    return design_pi_rate(airframe, zeta, omega, axis, ts_s, plant=plant)
+
+
+def paper_design(airframe: Airframe, axis: int, ts_s: float = 0.004) -> RateDesign:
+    """Paper 000 Table 1 'CTG/DTG' structure on this airframe: ζ = 1, Ω = 3 rad/s, b = 1."""
+    return design_pi_rate(airframe, 1.0, 3.0, axis, ts_s)
+
+
+def design_rate_controller_meeting_spec(
+    airframe: Airframe,
+    settling_s: float = 1.0,
+    overshoot_pct: float = 2.0,
+    ts_s: float = 0.004,
+    *,
+    axis: int = 0,
+    plant: PlantModel = "iva",
+    settling_margin: float = 0.8,
+    include_motor_lag: bool = True,
+) -> RateDesign:
+    """Smallest-bandwidth setpoint-weighted PI meeting the spec on the linear model.
+
+    ζ = 1 and b = 1/2 (zero on the double pole, first-order reference response); Ω is
+    raised from −ln(0.05)/(margin·T_s) in 2 % steps until the discrete response, and
+    with ``include_motor_lag`` also the one with the airframe's motor lag, settles
+    within ``settling_margin·settling_s`` with at most ``overshoot_pct``. Keeping Ω as
+    low as the spec allows keeps the dominant poles below 1/τ of the motors.
+    """
+    _check_pos("settling_s", settling_s)
+    if not (math.isfinite(overshoot_pct) and overshoot_pct >= 0.0):
+        raise DesignError(f"overshoot_pct must be a finite number ≥ 0, got {overshoot_pct!r}")
+    if not (math.isfinite(settling_margin) and 0.0 < settling_margin <= 1.0):
+        raise DesignError(f"settling_margin must be in (0, 1], got {settling_margin!r}")
+    _check_axis(axis)
+    target_s = settling_margin * settling_s
+    omega = -math.log(0.05) / target_s
+    omega_limit = 0.5 / ts_s
+    if airframe.motor_tau_s > 0.0 and include_motor_lag:
+        omega_limit = min(omega_limit, 1.0 / airframe.motor_tau_s)
+    last: RateDesign | None = None
+    while omega < omega_limit:
+        d = design_pi_rate(airframe, 1.0, omega, axis, ts_s, setpoint_weight=0.5, plant=plant)
+        if d.meets(target_s, overshoot_pct, with_lag=include_motor_lag):
+            return d
+        last = d
+        omega *= 1.02
+    detail = (
+        ""
+        if last is None
+        else f" (at Ω = {last.omega_rad_s:.1f} rad/s: {last.settling_5pct_s_with_lag:.3f} s, "
+        f"{last.overshoot_pct_with_lag:.2f} %)"
+    )
+    raise DesignError(
+        f"spec unreachable: settling ≤ {settling_s} s with overshoot ≤ {overshoot_pct} % needs "
+        f"Ω above {omega_limit:.1f} rad/s (limit from Ts and motor lag){detail}; relax the spec"
+    )
+
+
+# Default output limits as fractions of one motor's full thrust: roll/pitch, yaw. At
+# hover all three saturated together still fit inside [0, F_max] per motor.
+_U_MAX_FRACTION = (0.3, 0.3, 0.15)
+
+
+def _gains_from(designs: list[RateDesign], u_max: tuple[float, float, float]) -> RateGains:
+    return RateGains(
+        kp=(designs[0].kp, designs[1].kp, designs[2].kp),
+        ki=(designs[0].ki, designs[1].ki, designs[2].ki),
+        u_max=u_max,
+        setpoint_weight=(
+            designs[0].setpoint_weight,
+            designs[1].setpoint_weight,
+            designs[2].setpoint_weight,
+        ),
+        ts_s=designs[0].ts_s,
+    )
+
+
+def default_rate_gains(airframe: Airframe, ts_s: float = 0.004) -> RateGains:
+    """IVA-PI gains meeting T_s5% ≤ 1 s, P.O. ≤ 2 % on the linear model, with motor lag."""
+    designs = [design_rate_controller_meeting_spec(airframe, ts_s=ts_s, axis=a) for a in range(3)]
+    f_motor = airframe.max_thrust_n() / 4.0
+    u_max = (
+        _U_MAX_FRACTION[0] * f_motor,
+        _U_MAX_FRACTION[1] * f_motor,
+        _U_MAX_FRACTION[2] * f_motor,
+    )
+    return _gains_from(designs, u_max)
+
+
+def default_pid_gains(airframe: Airframe, ts_s: float = 0.004) -> RateGains:
+    """Classical-PID gains (PPM units) on the hover tangent, same spec and saturation.
+
+    kd = 0: on an integrator plant a derivative only rescales the loop gain.
+    """
+    designs = [
+        design_rate_controller_meeting_spec(airframe, ts_s=ts_s, axis=a, plant="tangent")
+        for a in range(3)
+    ]
+    f_motor = airframe.max_thrust_n() / 4.0
+    slope = hover_tangent_slope_n_per_unit(airframe)
+    u_max = (
+        _U_MAX_FRACTION[0] * f_motor / slope,
+        _U_MAX_FRACTION[1] * f_motor / slope,
+        _U_MAX_FRACTION[2] * f_motor / slope,
+    )
+    return _gains_from(designs, u_max)
