@@ -1,0 +1,595 @@
+"""The vehicle plant: 6-DOF rigid body, rotors with first-order lag, battery, ground.
+
+Model (docs/model.md is the reference, with every resolved unit slip):
+
+* m·v̇_ned = R(q)·F_frd + m·g_ned + F_ext, J·ω̇ + ω×(Jω) = M_frd + τ_ext
+  (paper 001 eq. 5-17 with the exact gyroscopic term), q̇ = ½ q ⊗ (0, ω).
+* Rotor i: thrust θa(V)·w_i² along body −z, reaction torque θb(V)·w_i² about
+  body z with ``Airframe.motor_yaw_signs()``; w_i is the PPM command above θc,
+  lagged by ẇ = ((sat(u) − θc) − w)/τ (paper 001 eq. 47, paper 000 eq. 4-5).
+* Battery: open-circuit voltage from a per-cell curve of the state of charge,
+  sag R·I, current from induced (momentum-theory) power over an efficiency.
+* Ground: a unilateral constraint applied after each RK4 substep.
+
+The state is one float64 vector (layout below) so that ``Plant.step`` is a
+single numba call for all substeps; the step is pure and bit-reproducible
+(no fastmath).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from controllers.airframe import DEFAULT_AIRFRAME, Airframe
+from controllers.frames import quat_to_rotmat
+
+STATE_SIZE = 18
+I_POS = slice(0, 3)
+I_VEL = slice(3, 6)
+I_QUAT = slice(6, 10)
+I_RATE = slice(10, 13)
+I_MOTOR = slice(13, 17)
+I_BATT = 17
+
+# --- packed parameter vector (one array keeps the jitted call cheap) -------------
+_P_MASS = 0
+_P_G = 1
+_P_JX = 2
+_P_JY = 3
+_P_JZ = 4
+_P_THETA_A = 5
+_P_THETA_B = 6
+_P_THETA_C = 7
+_P_U_MIN = 8
+_P_U_MAX = 9
+_P_U_NOM = 10
+_P_V_EXP = 11
+_P_TAU = 12
+_P_LIN_DRAG = 13
+_P_HAS_GROUND = 14
+_P_GROUND_DOWN = 15
+_P_HAS_FIXED_V = 16
+_P_FIXED_V = 17
+_P_CAPACITY_AH = 18
+_P_CELLS = 19
+_P_R_INT = 20
+_P_POWER_COEF = 21
+_P_AVIONICS_W = 22
+_P_MOTOR_POS = 23  # 12 values, motor-major (x, y, z)
+_P_YAW_SIGN = 35  # 4 values
+_P_N_CURVE = 39
+_P_CURVE = 40  # n soc points, then n cell voltages
+_N_FIXED_PARAMS = _P_CURVE
+
+
+@dataclass(frozen=True)
+class BatteryConfig:
+    """A LiPo-like pack, or a constant voltage (the papers' 12 V and 11 V cases).
+
+    Open-circuit voltage is ``cells`` times a piecewise-linear curve of the state
+    of charge (``soc_points`` → ``cell_voltage_points_v``); terminal voltage is
+    V = V_oc − R·I. Electrical power is the rotors' ideal induced power
+    F^{3/2}/sqrt(2ρA) divided by ``efficiency`` (figure of merit × motor × ESC),
+    plus a constant avionics load. With ``fixed_voltage_v`` set the voltage is
+    exactly that constant (the charge used is still integrated).
+    """
+
+    capacity_ah: float = 5.0
+    cells: int = 3
+    internal_resistance_ohm: float = 0.03
+    fixed_voltage_v: float | None = None
+    efficiency: float = 0.35
+    prop_radius_m: float = 0.127
+    air_density_kg_m3: float = 1.225
+    avionics_power_w: float = 2.0
+    soc_points: tuple[float, ...] = (0.0, 0.05, 0.2, 0.5, 0.8, 1.0)
+    cell_voltage_points_v: tuple[float, ...] = (3.3, 3.6, 3.8, 3.95, 4.05, 4.2)
+
+    def __post_init__(self) -> None:
+        if not self.capacity_ah > 0:
+            raise ValueError(f"capacity_ah must be > 0, got {self.capacity_ah}")
+        if self.cells < 1:
+            raise ValueError(f"cells must be >= 1, got {self.cells}")
+        if not self.internal_resistance_ohm >= 0:
+            raise ValueError(
+                f"internal_resistance_ohm must be >= 0, got {self.internal_resistance_ohm}"
+            )
+        if self.fixed_voltage_v is not None and not self.fixed_voltage_v > 0:
+            raise ValueError(f"fixed_voltage_v must be > 0 or None, got {self.fixed_voltage_v}")
+        if not 0 < self.efficiency <= 1:
+            raise ValueError(f"efficiency must be in (0, 1], got {self.efficiency}")
+        if not (self.prop_radius_m > 0 and self.air_density_kg_m3 > 0):
+            raise ValueError("prop_radius_m and air_density_kg_m3 must be > 0")
+        if not self.avionics_power_w >= 0:
+            raise ValueError(f"avionics_power_w must be >= 0, got {self.avionics_power_w}")
+        soc, volts = self.soc_points, self.cell_voltage_points_v
+        if len(soc) < 2 or len(soc) != len(volts):
+            raise ValueError(
+                "soc_points and cell_voltage_points_v need the same length (at least 2)"
+            )
+        if any(b <= a for a, b in itertools.pairwise(soc)):
+            raise ValueError("soc_points must be strictly increasing")
+        if soc[0] != 0.0 or soc[-1] != 1.0:
+            raise ValueError("soc_points must run from 0.0 to 1.0")
+        if min(volts) <= 0:
+            raise ValueError("cell_voltage_points_v must be positive")
+
+    def open_circuit_voltage_v(self, soc: float) -> float:
+        s = min(1.0, max(0.0, soc))
+        return self.cells * float(np.interp(s, self.soc_points, self.cell_voltage_points_v))
+
+    @property
+    def induced_power_coef(self) -> float:
+        """P_elec per rotor = coef · F^{3/2} (W per N^{3/2})."""
+        disk_area_m2 = math.pi * self.prop_radius_m**2
+        return 1.0 / (math.sqrt(2.0 * self.air_density_kg_m3 * disk_area_m2) * self.efficiency)
+
+
+# ================================ jitted kernels ==================================
+
+
+_SIG_ACT = "UniTuple(float64, 2)(float64[::1], float64[::1], float64[::1])"
+_SIG_DER = (
+    "float64(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], "
+    "float64[::1], float64[::1])"
+)
+_SIG_STEP = (
+    "float64[::1](float64[::1], float64[::1], float64, int64, float64[::1], "
+    "float64[::1], float64[::1])"
+)
+
+
+@numba.njit(_SIG_ACT, cache=True)
+def _actuators(x, params, work):  # pragma: no cover - jitted
+    """Thrusts of rotor speeds work[0:4] into work[4:8]; returns (voltage_v, current_a).
+
+    work[8] carries the last terminal voltage between calls as a Newton warm start.
+
+    Voltage and current are an algebraic loop: thrust grows as V^k, induced power
+    as F^{3/2}, so P(V) = P_avionics + c·V^{3k/2} and the terminal voltage solves
+    V = V_oc − R·P(V)/V, done by a few Newton steps from V_oc (R·I ≪ V_oc).
+    """
+    theta_a = params[_P_THETA_A]
+    u_nom = params[_P_U_NOM]
+    v_exp = params[_P_V_EXP]
+    p_av = params[_P_AVIONICS_W]
+    w3_sum = 0.0
+    for i in range(4):
+        w = work[i]
+        w3_sum += w * w * abs(w)
+    # Σ F_i^{3/2} = (θa/U_nom^k)^{3/2} · V^{3k/2} · Σ|w_i|³
+    fa_per_vk = theta_a / (u_nom * u_nom if v_exp == 2.0 else u_nom**v_exp)
+    c_pow = params[_P_POWER_COEF] * fa_per_vk * math.sqrt(fa_per_vk) * w3_sum
+    e_pow = 1.5 * v_exp
+    if params[_P_HAS_FIXED_V] > 0.5:
+        volt = params[_P_FIXED_V]
+    else:
+        soc = 1.0 - x[17] / params[_P_CAPACITY_AH]
+        soc = min(1.0, max(0.0, soc))
+        n = int(params[_P_N_CURVE])
+        cell_v = params[_P_CURVE + 2 * n - 1]
+        for k in range(1, n):
+            s_hi = params[_P_CURVE + k]
+            if soc <= s_hi:
+                s_lo = params[_P_CURVE + k - 1]
+                v_lo = params[_P_CURVE + n + k - 1]
+                v_hi = params[_P_CURVE + n + k]
+                cell_v = v_lo + (v_hi - v_lo) * (soc - s_lo) / (s_hi - s_lo)
+                break
+        v_oc = params[_P_CELLS] * cell_v
+        r = params[_P_R_INT]
+        # Warm start from the previous evaluation (work[8]) when there is one.
+        volt = work[8] if 0.5 * v_oc < work[8] <= v_oc else v_oc
+        if r > 0.0:
+            for _ in range(8):
+                pv = c_pow * (volt * volt * volt if v_exp == 2.0 else volt**e_pow)
+                power = p_av + pv
+                h = volt - v_oc + r * power / volt
+                if abs(h) <= 1e-12 * v_oc:
+                    break
+                dh = 1.0 + r * (e_pow * pv - power) / (volt * volt)
+                volt = max(0.5 * v_oc, volt - h / dh)
+        work[8] = volt
+    ratio = volt / u_nom
+    fa = theta_a * (ratio * ratio if v_exp == 2.0 else ratio**v_exp)
+    for i in range(4):
+        work[4 + i] = fa * work[i] * work[i]
+    power = p_av + c_pow * (volt * volt * volt if v_exp == 2.0 else volt**e_pow)
+    return volt, power / volt
+
+
+@numba.njit(_SIG_DER, cache=True)
+def _derivative(x, cmd, params, f_ext, tau_ext, out, work):  # pragma: no cover - jitted
+    """ẋ into ``out`` (``work``: 9 scratch floats); returns the total thrust (N)."""
+    m = params[_P_MASS]
+    theta_c = params[_P_THETA_C]
+    u_min = params[_P_U_MIN]
+    u_max = params[_P_U_MAX]
+    tau = params[_P_TAU]
+
+    for i in range(4):
+        target = min(u_max, max(u_min, cmd[i])) - theta_c
+        if tau > 0.0:
+            work[i] = x[13 + i]
+            out[13 + i] = (target - x[13 + i]) / tau
+        else:
+            # τ = 0 is paper 000's static map: the rotor follows the command exactly.
+            work[i] = target
+            out[13 + i] = 0.0
+
+    _volt, current = _actuators(x, params, work)
+    out[17] = current / 3600.0
+    kappa = params[_P_THETA_B] / params[_P_THETA_A]
+
+    fz = 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    for i in range(4):
+        f = work[4 + i]
+        fz -= f
+        # r × (0, 0, −f): thrust along −z_body.
+        mx -= params[_P_MOTOR_POS + 3 * i + 1] * f
+        my += params[_P_MOTOR_POS + 3 * i] * f
+        mz += params[_P_YAW_SIGN + i] * kappa * f
+
+    qw = x[6]
+    qx = x[7]
+    qy = x[8]
+    qz = x[9]
+    # Third column of R(q): body z expressed in NED.
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    drag = params[_P_LIN_DRAG]
+    out[0] = x[3]
+    out[1] = x[4]
+    out[2] = x[5]
+    out[3] = (r02 * fz + f_ext[0] - drag * x[3]) / m
+    out[4] = (r12 * fz + f_ext[1] - drag * x[4]) / m
+    out[5] = (r22 * fz + f_ext[2] - drag * x[5]) / m + params[_P_G]
+
+    p = x[10]
+    q = x[11]
+    r = x[12]
+    out[6] = 0.5 * (-qx * p - qy * q - qz * r)
+    out[7] = 0.5 * (qw * p + qy * r - qz * q)
+    out[8] = 0.5 * (qw * q - qx * r + qz * p)
+    out[9] = 0.5 * (qw * r + qx * q - qy * p)
+
+    jx = params[_P_JX]
+    jy = params[_P_JY]
+    jz = params[_P_JZ]
+    # J·ω̇ = M − ω × (J·ω)
+    out[10] = (mx + tau_ext[0] - (jz - jy) * q * r) / jx
+    out[11] = (my + tau_ext[1] - (jx - jz) * r * p) / jy
+    out[12] = (mz + tau_ext[2] - (jy - jx) * p * q) / jz
+    return -fz
+
+
+@numba.njit(_SIG_STEP, cache=True)
+def _step(x0, cmd, dt, n_substeps, params, f_ext, tau_ext):  # pragma: no cover - jitted
+    if x0.shape[0] != 18 or cmd.shape[0] != 4 or f_ext.shape[0] != 3 or tau_ext.shape[0] != 3:
+        raise ValueError(
+            "shape mismatch: state must be (18,), ppm_cmd_unit (4,), "
+            "force_ned_n and torque_frd_nm (3,)"
+        )
+    if not dt > 0.0:
+        raise ValueError("dt_s must be > 0")
+    if n_substeps < 1:
+        raise ValueError("n_substeps must be >= 1")
+    for i in range(4):
+        if not math.isfinite(cmd[i]):
+            raise ValueError("ppm_cmd_unit contains a non-finite value")
+    x = x0.copy()
+    n = 18
+    buf = np.zeros(5 * n + 13)
+    k1 = buf[0:n]
+    k2 = buf[n : 2 * n]
+    k3 = buf[2 * n : 3 * n]
+    k4 = buf[3 * n : 4 * n]
+    tmp = buf[4 * n : 5 * n]
+    q0 = buf[5 * n : 5 * n + 4]
+    work = buf[5 * n + 4 : 5 * n + 13]
+    has_ground = params[_P_HAS_GROUND] > 0.5
+    ground = params[_P_GROUND_DOWN]
+    weight = params[_P_MASS] * params[_P_G]
+    if params[_P_TAU] <= 0.0:
+        for i in range(4):
+            x[13 + i] = min(params[_P_U_MAX], max(params[_P_U_MIN], cmd[i])) - params[_P_THETA_C]
+    h = dt
+    h2 = 0.5 * dt
+    h6 = dt / 6.0
+    for _ in range(n_substeps):
+        north0 = x[0]
+        east0 = x[1]
+        for j in range(4):
+            q0[j] = x[6 + j]
+        # A level start attitude is kept bit-exact while resting (no yaw creep).
+        q0_level = x[7] == 0.0 and x[8] == 0.0
+        _derivative(x, cmd, params, f_ext, tau_ext, k1, work)
+        for j in range(n):
+            tmp[j] = x[j] + h2 * k1[j]
+        _derivative(tmp, cmd, params, f_ext, tau_ext, k2, work)
+        for j in range(n):
+            tmp[j] = x[j] + h2 * k2[j]
+        _derivative(tmp, cmd, params, f_ext, tau_ext, k3, work)
+        for j in range(n):
+            tmp[j] = x[j] + h * k3[j]
+        thrust_total = _derivative(tmp, cmd, params, f_ext, tau_ext, k4, work)
+        for j in range(n):
+            x[j] = x[j] + h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+        for j in range(6, 10):
+            x[j] /= qn
+        if has_ground and x[2] >= ground:
+            x[2] = ground
+            if x[5] > 0.0:
+                x[5] = 0.0
+            # Resting: the ground carries what the vertical thrust does not. The
+            # vehicle is levelled (heading kept), stopped, and held by static friction.
+            r22 = 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8])
+            lift = r22 * thrust_total - f_ext[2]
+            if lift <= weight:
+                if q0_level:
+                    for j in range(4):
+                        x[6 + j] = q0[j]
+                else:
+                    # Twist of q about body z: removes roll and pitch, keeps heading.
+                    tn = math.sqrt(x[6] * x[6] + x[9] * x[9])
+                    x[6] = x[6] / tn
+                    x[7] = 0.0
+                    x[8] = 0.0
+                    x[9] = x[9] / tn
+                x[0] = north0
+                x[1] = east0
+                for j in range(3, 6):
+                    x[j] = 0.0
+                for j in range(10, 13):
+                    x[j] = 0.0
+    return x
+
+
+# ================================== the plant =====================================
+
+
+def _as_vec(value: Sequence[float] | np.ndarray, size: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    if arr.shape != (size,):
+        raise ValueError(f"{name} must have {size} elements, got shape {np.shape(value)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+def _as_contig(value: Sequence[float] | np.ndarray, size: int, name: str) -> np.ndarray:
+    arr = np.ascontiguousarray(value, dtype=np.float64)
+    if arr.shape != (size,):
+        raise ValueError(f"{name} must have shape ({size},), got {arr.shape}")
+    return arr
+
+
+class Plant:
+    """Quadcopter plant. Pure functions of an 18-element state vector.
+
+    ``ground_down_m=None`` removes the ground (free space).
+    """
+
+    def __init__(
+        self,
+        airframe: Airframe = DEFAULT_AIRFRAME,
+        battery: BatteryConfig = BatteryConfig(),
+        ground_down_m: float | None = 0.0,
+    ) -> None:
+        if ground_down_m is not None and not math.isfinite(ground_down_m):
+            raise ValueError(f"ground_down_m must be finite or None, got {ground_down_m}")
+        self.airframe = airframe
+        self.battery = battery
+        self.ground_down_m = ground_down_m
+        self._params = self._pack()
+        self._zero3 = np.zeros(3)
+        self._mass_kg = airframe.mass_kg
+        self._g_ned = np.array([0.0, 0.0, airframe.gravity_m_s2])
+        self._inertia = np.array(airframe.inertia_kg_m2, dtype=np.float64)
+
+    def _pack(self) -> np.ndarray:
+        af, bat = self.airframe, self.battery
+        n_curve = len(bat.soc_points)
+        p = np.zeros(_N_FIXED_PARAMS + 2 * n_curve)
+        p[_P_MASS] = af.mass_kg
+        p[_P_G] = af.gravity_m_s2
+        p[_P_JX], p[_P_JY], p[_P_JZ] = af.inertia_kg_m2
+        p[_P_THETA_A] = af.theta_a_n_per_unit2
+        p[_P_THETA_B] = af.theta_b_nm_per_unit2
+        p[_P_THETA_C] = af.theta_c_unit
+        p[_P_U_MIN] = af.u_min_unit
+        p[_P_U_MAX] = af.u_max_unit
+        p[_P_U_NOM] = af.nominal_voltage_v
+        p[_P_V_EXP] = af.voltage_exponent
+        p[_P_TAU] = af.motor_tau_s
+        p[_P_LIN_DRAG] = af.linear_drag_n_s_m
+        p[_P_HAS_GROUND] = 0.0 if self.ground_down_m is None else 1.0
+        p[_P_GROUND_DOWN] = 0.0 if self.ground_down_m is None else self.ground_down_m
+        p[_P_HAS_FIXED_V] = 0.0 if bat.fixed_voltage_v is None else 1.0
+        p[_P_FIXED_V] = 0.0 if bat.fixed_voltage_v is None else bat.fixed_voltage_v
+        p[_P_CAPACITY_AH] = bat.capacity_ah
+        p[_P_CELLS] = bat.cells
+        p[_P_R_INT] = bat.internal_resistance_ohm
+        p[_P_POWER_COEF] = bat.induced_power_coef
+        p[_P_AVIONICS_W] = bat.avionics_power_w
+        p[_P_MOTOR_POS : _P_MOTOR_POS + 12] = af.motor_positions_frd_m().reshape(-1)
+        p[_P_YAW_SIGN : _P_YAW_SIGN + 4] = af.motor_yaw_signs()
+        p[_P_N_CURVE] = n_curve
+        p[_P_CURVE : _P_CURVE + n_curve] = bat.soc_points
+        p[_P_CURVE + n_curve :] = bat.cell_voltage_points_v
+        return p
+
+    # --- state ---------------------------------------------------------------------
+    def initial_state(
+        self,
+        pos_ned_m: Sequence[float] = (0.0, 0.0, 0.0),
+        vel_ned_m_s: Sequence[float] = (0.0, 0.0, 0.0),
+        q_wxyz: Sequence[float] = (1.0, 0.0, 0.0, 0.0),
+        rate_frd_rad_s: Sequence[float] = (0.0, 0.0, 0.0),
+        motor_w_unit: Sequence[float] | None = None,
+    ) -> np.ndarray:
+        """A state vector; motors default to stopped, battery to full."""
+        x = np.zeros(STATE_SIZE)
+        x[I_POS] = _as_vec(pos_ned_m, 3, "pos_ned_m")
+        x[I_VEL] = _as_vec(vel_ned_m_s, 3, "vel_ned_m_s")
+        q = _as_vec(q_wxyz, 4, "q_wxyz")
+        norm = float(np.linalg.norm(q))
+        if norm < 1e-9:
+            raise ValueError("q_wxyz must be a non-zero quaternion")
+        x[I_QUAT] = q / norm
+        x[I_RATE] = _as_vec(rate_frd_rad_s, 3, "rate_frd_rad_s")
+        if motor_w_unit is not None:
+            w = _as_vec(motor_w_unit, 4, "motor_w_unit")
+            if np.any(w < 0) or np.any(w > self.airframe.u_range_unit):
+                raise ValueError(
+                    f"motor_w_unit must lie in [0, {self.airframe.u_range_unit}] "
+                    f"(PPM units above θc), got {w}"
+                )
+            x[I_MOTOR] = w
+        if self.ground_down_m is not None and x[2] > self.ground_down_m:
+            raise ValueError(
+                f"initial down position {x[2]} m is below the ground at {self.ground_down_m} m"
+            )
+        return x
+
+    def hover_state(self, pos_ned_m: Sequence[float] = (0.0, 0.0, -10.0)) -> np.ndarray:
+        """Level, at rest, motors spinning at the nominal-voltage hover command."""
+        w_hover = self.airframe.hover_command_unit() - self.airframe.theta_c_unit
+        return self.initial_state(pos_ned_m=pos_ned_m, motor_w_unit=(w_hover,) * 4)
+
+    def _check_state(self, state: np.ndarray) -> np.ndarray:
+        x = np.asarray(state, dtype=np.float64)
+        if x.shape != (STATE_SIZE,):
+            raise ValueError(f"state must have shape ({STATE_SIZE},), got {x.shape}")
+        return x
+
+    # --- dynamics ------------------------------------------------------------------
+    def step(
+        self,
+        state: np.ndarray,
+        ppm_cmd_unit: np.ndarray,
+        dt_s: float,
+        n_substeps: int = 1,
+        force_ned_n: np.ndarray | None = None,
+        torque_frd_nm: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """New state after ``n_substeps`` RK4 steps of ``dt_s``; inputs held constant.
+
+        Pure: ``state`` is not modified. Shapes, dt and finiteness of the command
+        are checked inside the kernel (ValueError); other array types are
+        converted to contiguous float64 first.
+        """
+        f = self._zero3 if force_ned_n is None else force_ned_n
+        t = self._zero3 if torque_frd_nm is None else torque_frd_nm
+        try:
+            return _step(state, ppm_cmd_unit, dt_s, n_substeps, self._params, f, t)
+        except TypeError:
+            pass
+        # Slow path: lists, ints, non-contiguous views.
+        return _step(
+            _as_contig(state, STATE_SIZE, "state"),
+            _as_contig(ppm_cmd_unit, 4, "ppm_cmd_unit"),
+            float(dt_s),
+            int(n_substeps),
+            self._params,
+            _as_contig(f, 3, "force_ned_n"),
+            _as_contig(t, 3, "torque_frd_nm"),
+        )
+
+    def derivative(
+        self,
+        state: np.ndarray,
+        ppm_cmd_unit: np.ndarray,
+        force_ned_n: np.ndarray | None = None,
+        torque_frd_nm: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """ẋ of the free dynamics (no ground constraint)."""
+        x = self._check_state(state)
+        u = _as_vec(ppm_cmd_unit, 4, "ppm_cmd_unit")
+        f = self._zero3 if force_ned_n is None else _as_vec(force_ned_n, 3, "force_ned_n")
+        t = self._zero3 if torque_frd_nm is None else _as_vec(torque_frd_nm, 3, "torque_frd_nm")
+        out = np.empty(STATE_SIZE)
+        _derivative(np.ascontiguousarray(x), u, self._params, f, t, out, np.zeros(9))
+        return out
+
+    # --- observables ---------------------------------------------------------------
+    def _thrust_and_power(self, state: np.ndarray) -> tuple[np.ndarray, float, float]:
+        x = self._check_state(state)
+        work = np.zeros(9)
+        work[0:4] = x[I_MOTOR]
+        volt, current = _actuators(np.ascontiguousarray(x), self._params, work)
+        return work[4:8].copy(), float(volt), float(current)
+
+    def battery_voltage_v(self, state: np.ndarray) -> float:
+        """Terminal voltage under the load of the rotor speeds in ``state``."""
+        return self._thrust_and_power(state)[1]
+
+    def battery_current_a(self, state: np.ndarray) -> float:
+        return self._thrust_and_power(state)[2]
+
+    def battery_soc(self, state: np.ndarray) -> float:
+        """Remaining charge fraction (0..1)."""
+        x = self._check_state(state)
+        return min(1.0, max(0.0, 1.0 - float(x[I_BATT]) / self.battery.capacity_ah))
+
+    def motor_thrusts_n(self, state: np.ndarray) -> np.ndarray:
+        return self._thrust_and_power(state)[0]
+
+    def on_ground(self, state: np.ndarray) -> bool:
+        x = self._check_state(state)
+        if self.ground_down_m is None:
+            return False
+        return bool(x[2] >= self.ground_down_m - 1e-9)
+
+    def _resting(self, x: np.ndarray, force_ned_n: np.ndarray) -> bool:
+        if not self.on_ground(x) or x[5] < 0.0:
+            return False
+        q = x[I_QUAT]
+        r22 = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
+        lift = r22 * float(np.sum(self.motor_thrusts_n(x))) - float(force_ned_n[2])
+        return lift <= self.airframe.weight_n
+
+    def specific_force_frd(
+        self, state: np.ndarray, force_ned_n: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Acceleration minus gravity in body FRD (what an accelerometer measures).
+
+        On the ground at rest the normal force makes it −g·(body z of up).
+        """
+        x = self._check_state(state)
+        f = self._zero3 if force_ned_n is None else _as_vec(force_ned_n, 3, "force_ned_n")
+        rot = quat_to_rotmat(x[I_QUAT].tolist())
+        if self._resting(x, f):
+            accel_ned = np.zeros(3)
+        else:
+            thrust_n = float(np.sum(self.motor_thrusts_n(x)))
+            force_total = rot @ np.array([0.0, 0.0, -thrust_n]) + f
+            force_total -= self.airframe.linear_drag_n_s_m * x[I_VEL]
+            accel_ned = force_total / self._mass_kg + self._g_ned
+        return rot.T @ (accel_ned - self._g_ned)
+
+    def energy_j(self, state: np.ndarray) -> float:
+        """Kinetic (translational + rotational) plus gravitational potential energy."""
+        x = self._check_state(state)
+        vel = x[I_VEL]
+        rate = x[I_RATE]
+        kinetic = 0.5 * self._mass_kg * float(vel @ vel)
+        rotational = 0.5 * float(rate @ (self._inertia * rate))
+        potential = -self._mass_kg * self.airframe.gravity_m_s2 * float(x[2])
+        return kinetic + rotational + potential
+
+    def angular_momentum_ned(self, state: np.ndarray) -> np.ndarray:
+        """World-frame angular momentum about the centre of mass, R·J·ω (kg·m²/s)."""
+        x = self._check_state(state)
+        return quat_to_rotmat(x[I_QUAT].tolist()) @ (self._inertia * x[I_RATE])
