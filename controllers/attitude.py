@@ -245,8 +245,10 @@ class AttitudeP:
         yaw_rate_ff_rad_s: float = 0.0,
     ) -> Vec3f:
         """Desired body rates (p, q, r) FRD in rad/s."""
-        aw, ax, ay, az = (float(c) for c in q_wxyz)
-        bw, bx, by, bz = (float(c) for c in q_target_wxyz)
+        aw, ax, ay, az = q_wxyz.tolist() if isinstance(q_wxyz, np.ndarray) else q_wxyz
+        bw, bx, by, bz = (
+            q_target_wxyz.tolist() if isinstance(q_target_wxyz, np.ndarray) else q_target_wxyz
+        )
         # conj(a) ⊗ b
         ew = aw * bw + ax * bx + ay * by + az * bz
         ex = aw * bx - ax * bw - ay * bz + az * by
