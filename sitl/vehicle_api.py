@@ -138,6 +138,9 @@ class VehicleStatus:
     prearm_ok: bool = True
     setpoint_pos_ned_m: np.ndarray | None = None
     events: list[str] = field(default_factory=list)
+    # Active failsafe text ("" when none) and SIM_MOTOR_FAIL motor (0 = none), for telemetry.
+    failsafe: str = ""
+    motor_failure_index: int = 0
 
 
 class AutopilotPort(Protocol):
