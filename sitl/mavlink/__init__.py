@@ -8,6 +8,7 @@ them to datagrams and ``transport`` owns the sockets.
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
 # pymavlink's mavutil picks the wire version from this variable at import time,
 # and the MAVLink 2 extension fields (mission_type, mission_state) vanish from
@@ -15,7 +16,10 @@ import os
 # the project (and any mavutil connection created later in the process) on v2.
 os.environ["MAVLINK20"] = "1"
 
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2
+
+if TYPE_CHECKING:
+    from sitl.mavlink.router import MavlinkVehicle
 
 __all__ = ["MavlinkVehicle", "mavlink2"]
 

@@ -50,6 +50,13 @@ def m_s_to_cm_s_i16(v_m_s: float) -> int:
     return _clamp_int(v_m_s * 100.0, INT16_MIN, INT16_MAX)
 
 
+def a_to_ca_i16(current_a: float) -> int:
+    """Current in cA (int16); non-finite gives -1, MAVLink's "unknown"."""
+    if not math.isfinite(current_a):
+        return -1
+    return _clamp_int(current_a * 100.0, INT16_MIN, INT16_MAX)
+
+
 def cm_s_to_m_s(v_cm_s: int) -> float:
     return v_cm_s * 1e-2
 
@@ -95,11 +102,11 @@ def geodetic_to_ned(
     cos_c = max(-1.0, min(1.0, cos_c))
     c = math.acos(cos_c)
     k = 1.0 if c == 0.0 else c / math.sin(c)
-    north = k * (math.cos(lat0) * math.sin(lat) - math.sin(lat0) * math.cos(lat) * math.cos(lon - lon0))
-    east = k * math.cos(lat) * math.sin(lon - lon0)
-    return np.array(
-        [north * EARTH_RADIUS_M, east * EARTH_RADIUS_M, -(alt_amsl_m - ref_alt_amsl_m)]
+    north = k * (
+        math.cos(lat0) * math.sin(lat) - math.sin(lat0) * math.cos(lat) * math.cos(lon - lon0)
     )
+    east = k * math.cos(lat) * math.sin(lon - lon0)
+    return np.array([north * EARTH_RADIUS_M, east * EARTH_RADIUS_M, -(alt_amsl_m - ref_alt_amsl_m)])
 
 
 def ned_to_geodetic(

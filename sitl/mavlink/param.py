@@ -1,0 +1,119 @@
+"""The parameter protocol (v1), vehicle side, over ``sitl.params.ParamStore``.
+
+INT32 values travel PX4-style, bytewise: the int's bits sit in the float
+``param_value`` field (MAVSDK and QGroundControl expect this from PX4; the
+AUTOPILOT_VERSION capability PARAM_ENCODE_BYTEWISE says so).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Hashable
+
+from sitl.mavlink import mavlink2 as mav
+from sitl.mavlink import units
+from sitl.mavlink.wire import SEVERITY_WARNING, Msg, Outgoing, StatusText, targets_us
+from sitl.params import ParamDef, ParamStore, ParamType
+from sitl.vehicle_api import AutopilotPort
+
+log = logging.getLogger(__name__)
+
+
+def encode_value(d: ParamDef, value: float | int) -> float:
+    if d.type is ParamType.INT32:
+        return units.int32_bits_as_float(int(value))
+    return float(value)
+
+
+def decode_value(param_type: int, wire_value: float) -> float | int | None:
+    """The number a PARAM_SET carries, or None for a type we do not use."""
+    if param_type == mav.MAV_PARAM_TYPE_INT32:
+        return units.float_bits_as_int32(wire_value)
+    if param_type == mav.MAV_PARAM_TYPE_REAL32:
+        return float(wire_value)
+    return None
+
+
+class ParamService:
+    def __init__(
+        self,
+        store: ParamStore,
+        autopilot: AutopilotPort,
+        statustext: StatusText,
+        sysid: int,
+        compid: int = 1,
+    ) -> None:
+        self._store = store
+        self._ap = autopilot
+        self._text = statustext
+        self._sysid = sysid
+        self._compid = compid
+
+    def value_message(self, name: str) -> mav.MAVLink_param_value_message:
+        d = self._store.definition(name)
+        return mav.MAVLink_param_value_message(
+            name.encode("ascii"),
+            encode_value(d, self._store.get(name)),
+            int(d.type),
+            len(self._store),
+            self._store.index_of(name),
+        )
+
+    def handle(self, msg: Msg, t_s: float, link: Hashable) -> list[Outgoing]:
+        kind = msg.get_type()
+        if kind not in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            return []
+        if not targets_us(msg.target_system, msg.target_component, self._sysid, self._compid):
+            return []
+        if kind == "PARAM_REQUEST_LIST":
+            return [Outgoing(self.value_message(d.name), link) for d in self._store]
+        if kind == "PARAM_REQUEST_READ":
+            return self._on_read(msg, link)
+        return self._on_set(msg, link)
+
+    def _on_read(self, msg: Msg, link: Hashable) -> list[Outgoing]:
+        index = int(msg.param_index)
+        if index >= 0:
+            if index >= len(self._store):
+                log.debug("PARAM_REQUEST_READ index %d out of range", index)
+                return []
+            name = self._store.by_index(index).name
+        else:
+            name = _param_id(msg.param_id)
+            if name not in self._store:
+                # PX4 stays silent for an unknown name; the client times out.
+                log.debug("PARAM_REQUEST_READ for unknown %r", name)
+                return []
+        return [Outgoing(self.value_message(name), link)]
+
+    def _on_set(self, msg: Msg, link: Hashable) -> list[Outgoing]:
+        name = _param_id(msg.param_id)
+        if name not in self._store:
+            return self._text.outgoing(SEVERITY_WARNING, f"unknown parameter {name}", link)
+        d = self._store.definition(name)
+        reason = ""
+        if int(msg.param_type) != int(d.type):
+            reason = f"{name} is {d.type.name}, not type {int(msg.param_type)}"
+        else:
+            value = decode_value(int(msg.param_type), float(msg.param_value))
+            if value is None or (isinstance(value, float) and not math.isfinite(value)):
+                reason = f"{name}: value is not a finite number"
+            else:
+                result = self._store.set(name, value)
+                if result.ok:
+                    self._ap.param_changed(name, float(result.value))
+                    # Broadcast: every ground station keeps its parameter list in step.
+                    return [Outgoing(self.value_message(name))]
+                reason = result.reason
+        # Refused: echo the unchanged value so the client sees the write did not happen.
+        return [
+            Outgoing(self.value_message(name), link),
+            *self._text.outgoing(SEVERITY_WARNING, reason, link),
+        ]
+
+
+def _param_id(raw: object) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return str(raw).split("\x00", 1)[0]

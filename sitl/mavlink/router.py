@@ -1,0 +1,227 @@
+"""``MavlinkVehicle``: datagrams in, datagrams out, no sockets (sans-I/O).
+
+It frames and parses with pymavlink, drops whatever is malformed (bad CRC,
+truncated, unknown message id, addressed to another system) with a debug log
+and a counter, dispatches decoded messages to the microservices and encodes
+their replies, one MAVLink encoder (sequence counter) and one stream-rate
+table per link, as PX4 keeps per MAVLink instance.
+
+A *link* is whatever hashable ``peer`` the transport passes in; the
+``UdpTransport`` uses ``(socket_id, (host, port))``. Replies go to the link a
+request came from; heartbeats, events and parameter changes go to every link.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Hashable, Iterable
+from dataclasses import dataclass
+
+from sitl.mavlink import mavlink2 as mav
+from sitl.mavlink.command import CommandService
+from sitl.mavlink.heartbeat import HeartbeatService
+from sitl.mavlink.manual import ManualControlService
+from sitl.mavlink.mission import MissionService
+from sitl.mavlink.offboard import OffboardService
+from sitl.mavlink.param import ParamService
+from sitl.mavlink.statustext import EventService
+from sitl.mavlink.telemetry import PROFILE_NORMAL, PROFILE_ONBOARD, TelemetryService
+from sitl.mavlink.wire import Outgoing, StatusText
+from sitl.params import ParamStore
+from sitl.vehicle_api import AutopilotPort
+
+log = logging.getLogger(__name__)
+
+MAX_LINKS = 16
+
+
+@dataclass(slots=True)
+class LinkStats:
+    rx_datagrams: int = 0
+    rx_messages: int = 0
+    rx_bad: int = 0  # bad CRC, truncated, unknown id, parser errors
+    rx_foreign: int = 0  # our own sysid echoed back, or not for us
+    tx_messages: int = 0
+
+
+class _Link:
+    __slots__ = ("encoder", "learned", "profile", "stats")
+
+    def __init__(self, sysid: int, compid: int, profile: str, learned: bool) -> None:
+        self.encoder = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.profile = profile
+        self.learned = learned
+        self.stats = LinkStats()
+
+
+def default_profile(peer: Hashable) -> str:
+    """Stream set for a peer first heard from: the API socket gets PX4's onboard set."""
+    if isinstance(peer, tuple) and peer and peer[0] == "api":
+        return PROFILE_ONBOARD
+    return PROFILE_NORMAL
+
+
+class MavlinkVehicle:
+    """The vehicle's MAVLink side: ``receive``/``tick`` return ``[(bytes, peer), ...]``."""
+
+    def __init__(
+        self,
+        autopilot: AutopilotPort,
+        sysid: int = 1,
+        params: ParamStore | None = None,
+        clock_fn: Callable[[], float] | None = None,
+        *,
+        compid: int = 1,
+        links: Iterable[tuple[Hashable, str]] = (),
+        mission_retry_s: float = 0.25,
+        mission_max_retries: int = 5,
+    ) -> None:
+        if not 1 <= sysid <= 255:
+            raise ValueError(f"sysid {sysid} must be in 1..255")
+        self.autopilot = autopilot
+        self.sysid = sysid
+        self.compid = compid
+        self.params = params if params is not None else ParamStore()
+        self._clock_fn = clock_fn
+        self.text = StatusText()
+        self.heartbeat = HeartbeatService(autopilot, sysid)
+        self.telemetry = TelemetryService(autopilot, sysid, compid)
+        self.command = CommandService(autopilot, self.params, self.telemetry, self.text, sysid,
+                                      compid)  # fmt: skip
+        self.mission = MissionService(autopilot, self.text, sysid, compid,
+                                      retry_s=mission_retry_s,
+                                      max_retries=mission_max_retries)  # fmt: skip
+        self.param = ParamService(self.params, autopilot, self.text, sysid, compid)
+        self.offboard = OffboardService(autopilot, self.text, sysid, compid)
+        self.manual = ManualControlService(autopilot, sysid)
+        self.events = EventService(autopilot, self.text)
+        self._links: dict[Hashable, _Link] = {}
+        self.stats = LinkStats()
+        handlers = {
+            "HEARTBEAT": self.heartbeat.handle,
+            "PING": self.telemetry.handle,
+            "TIMESYNC": self.telemetry.handle,
+            "COMMAND_LONG": self.command.handle,
+            "COMMAND_INT": self.command.handle,
+            "PARAM_REQUEST_LIST": self.param.handle,
+            "PARAM_REQUEST_READ": self.param.handle,
+            "PARAM_SET": self.param.handle,
+            "SET_POSITION_TARGET_LOCAL_NED": self.offboard.handle,
+            "SET_POSITION_TARGET_GLOBAL_INT": self.offboard.handle,
+            "SET_ATTITUDE_TARGET": self.offboard.handle,
+            "MANUAL_CONTROL": self.manual.handle,
+        }
+        for kind in ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
+                     "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL",
+                     "MISSION_SET_CURRENT"):  # fmt: skip
+            handlers[kind] = self.mission.handle
+        self._handlers: dict[str, Callable[[mav.MAVLink_message, float, Hashable], list[Outgoing]]]
+        self._handlers = handlers
+        t0 = clock_fn() if clock_fn is not None else 0.0
+        for peer, profile in links:
+            self.add_link(peer, profile, t0)
+
+    # -- links --------------------------------------------------------------------------
+
+    @property
+    def links(self) -> list[Hashable]:
+        return list(self._links)
+
+    def link_stats(self, peer: Hashable) -> LinkStats:
+        return self._links[peer].stats
+
+    def add_link(self, peer: Hashable, profile: str = PROFILE_NORMAL, t_s: float = 0.0,
+                 *, learned: bool = False) -> None:  # fmt: skip
+        """A link streams telemetry from now on (default links exist before any reply)."""
+        if peer in self._links:
+            return
+        if learned and len(self._links) >= MAX_LINKS:
+            oldest = next((p for p, lk in self._links.items() if lk.learned), None)
+            if oldest is None:
+                return
+            self.remove_link(oldest)
+        self.telemetry.add_link(peer, profile, t_s)
+        self._links[peer] = _Link(self.sysid, self.compid, profile, learned)
+
+    def remove_link(self, peer: Hashable) -> None:
+        self._links.pop(peer, None)
+        self.telemetry.remove_link(peer)
+
+    # -- time ---------------------------------------------------------------------------
+
+    def _now(self, t_s: float | None) -> float:
+        if t_s is not None:
+            return t_s
+        if self._clock_fn is None:
+            raise ValueError("pass t_s, or give MavlinkVehicle a clock_fn")
+        return self._clock_fn()
+
+    # -- datagrams ----------------------------------------------------------------------
+
+    def parse(self, datagram: bytes) -> tuple[list[mav.MAVLink_message], int]:
+        """(decoded messages, count of bad frames) of one datagram; never raises."""
+        parser = mav.MAVLink(None)
+        parser.robust_parsing = True
+        try:
+            decoded = parser.parse_buffer(bytes(datagram)) or []
+        except Exception as exc:
+            log.debug("unparseable datagram (%d bytes): %s", len(datagram), exc)
+            return [], 1
+        good = [m for m in decoded if not isinstance(m, mav.MAVLink_bad_data)]
+        return good, len(decoded) - len(good)
+
+    def receive(
+        self, datagram: bytes, peer: Hashable, t_s: float | None = None
+    ) -> list[tuple[bytes, Hashable]]:
+        t = self._now(t_s)
+        if peer not in self._links:
+            self.add_link(peer, default_profile(peer), t, learned=True)
+        link = self._links.get(peer)
+        messages, bad = self.parse(datagram)
+        out: list[Outgoing] = []
+        if link is not None:
+            link.stats.rx_datagrams += 1
+            link.stats.rx_bad += bad
+        self.stats.rx_datagrams += 1
+        self.stats.rx_bad += bad
+        for msg in messages:
+            if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
+                self.stats.rx_foreign += 1  # our own frames looped back
+                continue
+            handler = self._handlers.get(msg.get_type())
+            self.stats.rx_messages += 1
+            if handler is None:
+                continue
+            try:
+                out += handler(msg, t, peer)
+            except Exception:
+                self.stats.rx_bad += 1
+                log.debug("message %s could not be handled", msg.get_type(), exc_info=True)
+        # Arm or mode changes caused by a command show in a heartbeat right after its ACK.
+        out += self.heartbeat.tick_on_change(t)
+        return self._encode(out)
+
+    def tick(self, t_s: float | None = None) -> list[tuple[bytes, Hashable]]:
+        t = self._now(t_s)
+        status = self.autopilot.status()
+        out = self.heartbeat.tick(t, status)
+        out += self.events.tick(t)
+        out += self.mission.tick(t)
+        out += self.telemetry.tick(t, status)
+        return self._encode(out)
+
+    def _encode(self, out: list[Outgoing]) -> list[tuple[bytes, Hashable]]:
+        frames: list[tuple[bytes, Hashable]] = []
+        for item in out:
+            targets = self._links.keys() if item.link is None else (item.link,)
+            for peer in targets:
+                link = self._links.get(peer)
+                if link is None:
+                    continue
+                try:
+                    frames.append((item.msg.pack(link.encoder), peer))
+                except Exception:
+                    log.exception("could not encode %s", item.msg.get_type())
+                    continue
+                link.stats.tx_messages += 1
+        return frames
