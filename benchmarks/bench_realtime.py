@@ -1,0 +1,76 @@
+"""Real-time factor of the headless hover scenario, and RotorPy's default hover.
+
+    uv run --group bench python benchmarks/bench_realtime.py [--sim-seconds 10] [--repeat 3]
+
+Ours: 1 kHz RK4 physics, 250 Hz control, one process. RotorPy: its
+``Environment`` defaults (100 Hz ``sim_rate``, SE3 controller, Crazyflie
+parameters, ``HoverTraj``). Each figure is the best of ``--repeat`` runs
+(simulated seconds per wall second); the machine is shared, so the best run is
+the least disturbed one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from sitl.scenarios import ScenarioConfig, get_scenario
+
+
+def ours(sim_s: float, repeat: int, name: str) -> float:
+    scenario = get_scenario(name)
+    scenario.run(ScenarioConfig(duration_s=0.1))  # JIT warm-up, not measured
+    best = 0.0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        scenario.run(ScenarioConfig(duration_s=sim_s))
+        best = max(best, sim_s / (time.perf_counter() - t0))
+    return best
+
+
+def rotorpy_hover(sim_s: float, repeat: int) -> float | None:
+    try:
+        from rotorpy.controllers.quadrotor_control import SE3Control
+        from rotorpy.environments import Environment
+        from rotorpy.trajectories.hover_traj import HoverTraj
+        from rotorpy.vehicles.crazyflie_params import quad_params
+        from rotorpy.vehicles.multirotor import Multirotor
+    except ImportError:
+        return None
+    best = 0.0
+    for _ in range(repeat):
+        env = Environment(
+            vehicle=Multirotor(quad_params),
+            controller=SE3Control(quad_params),
+            trajectory=HoverTraj(),
+        )
+        t0 = time.perf_counter()
+        env.run(
+            t_final=sim_s,  # type: ignore[arg-type]  # rotorpy annotates int, takes float
+            terminate=False,
+            plot=False,
+            animate_bool=False,
+            verbose=False,
+        )
+        best = max(best, sim_s / (time.perf_counter() - t0))
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description="Real-time factor: ours vs RotorPy")
+    ap.add_argument("--sim-seconds", type=float, default=10.0)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--scenario", default="hover")
+    args = ap.parse_args()
+    rtf = ours(args.sim_seconds, args.repeat, args.scenario)
+    print(f"ours   {args.scenario} (1 kHz RK4, 250 Hz control): {rtf:8.1f}x real time")
+    rp = rotorpy_hover(args.sim_seconds, args.repeat)
+    if rp is None:
+        print("rotorpy not installed: run with `uv run --group bench ...` to compare")
+        return
+    print(f"rotorpy default hover (100 Hz sim_rate):      {rp:8.1f}x real time")
+    print(f"ratio ours / rotorpy:                           {rtf / rp:8.1f}")
+
+
+if __name__ == "__main__":
+    main()

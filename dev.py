@@ -1,0 +1,54 @@
+#!/usr/bin/env python3
+"""Bootstrap and run the project with nothing but python3.
+
+    python3 dev.py demo    # the main job
+    python3 dev.py test    # the whole test suite
+
+Finds uv (on PATH, or installs it into ./.tools with pip in a private venv),
+then hands over to ``uv run``, which creates .venv from uv.lock.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+TOOLS = ROOT / ".tools"
+
+COMMANDS = {
+    "demo": ["sitl", "scenario", "hover"],
+    "test": ["pytest"],
+}
+
+
+def find_uv() -> str:
+    found = shutil.which("uv")
+    if found:
+        return found
+    uv_bin = TOOLS / "bin" / "uv"
+    if not uv_bin.exists():
+        print("dev.py: uv not found; installing it into .tools/ ...", file=sys.stderr)
+        venv.EnvBuilder(with_pip=True, clear=True).create(TOOLS)
+        subprocess.run(
+            [str(TOOLS / "bin" / "python"), "-m", "pip", "install", "--quiet", "uv"], check=True
+        )
+    return str(uv_bin)
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] not in COMMANDS:
+        print(f"usage: python3 dev.py {{{'|'.join(COMMANDS)}}} [extra args]", file=sys.stderr)
+        return 2
+    uv = find_uv()
+    cmd = [uv, "run", "--locked", *COMMANDS[argv[0]], *argv[1:]]
+    os.chdir(ROOT)
+    return subprocess.call(cmd)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

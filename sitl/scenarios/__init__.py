@@ -1,0 +1,30 @@
+"""Named headless scenarios (DESIGN principle 12).
+
+A scenario is a pure function of its ``ScenarioConfig`` returning plain data,
+so many of them can be fanned out to a process pool without touching the
+simulator. Wall-clock figures (the real-time factor) are measured by the
+caller around the call, never inside it.
+"""
+
+from __future__ import annotations
+
+from sitl.scenarios import basic as _basic  # noqa: F401  (registers the scenarios)
+from sitl.scenarios.base import (
+    SCENARIOS,
+    Scenario,
+    ScenarioConfig,
+    ScenarioError,
+    ScenarioResult,
+    get_scenario,
+    register,
+)
+
+__all__ = [
+    "SCENARIOS",
+    "Scenario",
+    "ScenarioConfig",
+    "ScenarioError",
+    "ScenarioResult",
+    "get_scenario",
+    "register",
+]
