@@ -356,6 +356,49 @@ def _step(x0, cmd, dt, n_substeps, params, f_ext, tau_ext):  # pragma: no cover 
     return x
 
 
+_SIG_SF = "void(float64[::1], float64[::1], float64[::1], float64[::1])"
+
+
+@numba.njit(_SIG_SF, cache=True)
+def _specific_force(x, params, f_ext, out):  # pragma: no cover - jitted
+    """Accelerometer truth (acceleration − gravity, body FRD) into ``out``."""
+    work = np.zeros(9)
+    for i in range(4):
+        work[i] = x[13 + i]
+    _actuators(x, params, work)
+    thrust = work[4] + work[5] + work[6] + work[7]
+    m = params[_P_MASS]
+    qw = x[6]
+    qx = x[7]
+    qy = x[8]
+    qz = x[9]
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    resting = (
+        params[_P_HAS_GROUND] > 0.5
+        and x[2] >= params[_P_GROUND_DOWN] - 1e-9
+        and x[5] >= 0.0
+        and r22 * thrust - f_ext[2] <= m * params[_P_G]
+    )
+    if resting:
+        # The ground supplies the missing force: the vehicle does not accelerate.
+        a0 = 0.0
+        a1 = 0.0
+        a2 = -params[_P_G]
+    else:
+        drag = params[_P_LIN_DRAG]
+        a0 = (f_ext[0] - drag * x[3]) / m
+        a1 = (f_ext[1] - drag * x[4]) / m
+        a2 = (f_ext[2] - drag * x[5]) / m
+    # R^T · a_ned (non-thrust part), then the thrust along −z_body.
+    out[0] = (1 - 2 * (qy * qy + qz * qz)) * a0 + 2 * (qx * qy + qw * qz) * a1
+    out[0] += 2 * (qx * qz - qw * qy) * a2
+    out[1] = 2 * (qx * qy - qw * qz) * a0 + (1 - 2 * (qx * qx + qz * qz)) * a1
+    out[1] += 2 * (qy * qz + qw * qx) * a2
+    out[2] = 2 * (qx * qz + qw * qy) * a0 + 2 * (qy * qz - qw * qx) * a1 + r22 * a2
+    if not resting:
+        out[2] -= thrust / m
+
+
 # ================================== the plant =====================================
 
 
@@ -552,32 +595,19 @@ class Plant:
             return False
         return bool(x[2] >= self.ground_down_m - 1e-9)
 
-    def _resting(self, x: np.ndarray, force_ned_n: np.ndarray) -> bool:
-        if not self.on_ground(x) or x[5] < 0.0:
-            return False
-        q = x[I_QUAT]
-        r22 = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
-        lift = r22 * float(np.sum(self.motor_thrusts_n(x))) - float(force_ned_n[2])
-        return lift <= self.airframe.weight_n
-
     def specific_force_frd(
         self, state: np.ndarray, force_ned_n: np.ndarray | None = None
     ) -> np.ndarray:
         """Acceleration minus gravity in body FRD (what an accelerometer measures).
 
-        On the ground at rest the normal force makes it −g·(body z of up).
+        ``force_ned_n`` is the external force held over the tick. Resting on the
+        ground the normal force cancels gravity: it reads −g along the body's up.
         """
-        x = self._check_state(state)
-        f = self._zero3 if force_ned_n is None else _as_vec(force_ned_n, 3, "force_ned_n")
-        rot = quat_to_rotmat(x[I_QUAT].tolist())
-        if self._resting(x, f):
-            accel_ned = np.zeros(3)
-        else:
-            thrust_n = float(np.sum(self.motor_thrusts_n(x)))
-            force_total = rot @ np.array([0.0, 0.0, -thrust_n]) + f
-            force_total -= self.airframe.linear_drag_n_s_m * x[I_VEL]
-            accel_ned = force_total / self._mass_kg + self._g_ned
-        return rot.T @ (accel_ned - self._g_ned)
+        x = _as_contig(state, STATE_SIZE, "state")
+        f = self._zero3 if force_ned_n is None else _as_contig(force_ned_n, 3, "force_ned_n")
+        out = np.empty(3)
+        _specific_force(x, self._params, f, out)
+        return out
 
     def energy_j(self, state: np.ndarray) -> float:
         """Kinetic (translational + rotational) plus gravitational potential energy."""

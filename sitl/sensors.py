@@ -107,22 +107,29 @@ class SensorReadings:
 
 
 class _Channel:
-    def __init__(self, spec: NoiseSpec, size: int, rng: np.random.Generator) -> None:
+    """One channel's bias state; the normals it needs come from the suite in one draw."""
+
+    def __init__(self, spec: NoiseSpec, size: int) -> None:
         self._spec = spec
         self._size = size
-        self._rng = rng
         self._bias = spec.bias_vector(size)
         self._t_s: float | None = None
+        self._walks = spec.bias_walk_std_per_sqrt_s > 0
+        self._white = spec.white_std > 0
+        self.n_draws = size * (int(self._walks) + int(self._white))
 
-    def corrupt(self, t_s: float, truth: np.ndarray) -> np.ndarray:
+    def corrupt(self, t_s: float, truth: np.ndarray, normals: np.ndarray) -> np.ndarray:
         spec = self._spec
-        if spec.bias_walk_std_per_sqrt_s > 0 and self._t_s is not None and t_s > self._t_s:
-            step = spec.bias_walk_std_per_sqrt_s * math.sqrt(t_s - self._t_s)
-            self._bias = self._bias + step * self._rng.standard_normal(self._size)
+        k = 0
+        if self._walks:
+            if self._t_s is not None and t_s > self._t_s:
+                step = spec.bias_walk_std_per_sqrt_s * math.sqrt(t_s - self._t_s)
+                self._bias = self._bias + step * normals[0 : self._size]
+            k = self._size
         self._t_s = t_s
         out = truth + self._bias
-        if spec.white_std > 0:
-            out = out + spec.white_std * self._rng.standard_normal(self._size)
+        if self._white:
+            out = out + spec.white_std * normals[k : k + self._size]
         return out
 
 
@@ -133,11 +140,15 @@ class SensorSuite:
         if not isinstance(rng, np.random.Generator):
             raise ValueError("rng must be a numpy.random.Generator (np.random.default_rng(seed))")
         self.config = config
-        self._gyro = _Channel(config.gyro, 3, rng)
-        self._accel = _Channel(config.accel, 3, rng)
-        self._baro = _Channel(config.baro, 1, rng)
-        self._gps_pos = _Channel(config.gps_pos, 3, rng)
-        self._gps_vel = _Channel(config.gps_vel, 3, rng)
+        self._rng = rng
+        self._gyro = _Channel(config.gyro, 3)
+        self._accel = _Channel(config.accel, 3)
+        self._baro = _Channel(config.baro, 1)
+        self._gps_pos = _Channel(config.gps_pos, 3)
+        self._gps_vel = _Channel(config.gps_vel, 3)
+        self._imu_draws = self._gyro.n_draws + self._accel.n_draws + self._baro.n_draws
+        self._gps_draws = self._gps_pos.n_draws + self._gps_vel.n_draws
+        self._no_normals = np.zeros(0)
         self._gps_period_s = 1.0 / config.gps_rate_hz
         self._next_gps_t_s: float | None = None
         self._gps_pos_ned_m = np.zeros(3)
@@ -156,9 +167,15 @@ class SensorSuite:
             )
         self._last_t_s = t_s
         x = np.asarray(state, dtype=float)
-        gyro = self._gyro.corrupt(t_s, x[I_RATE].copy())
-        accel = self._accel.corrupt(t_s, np.asarray(specific_force_frd, dtype=float).copy())
-        baro = float(self._baro.corrupt(t_s, np.array([-x[I_POS][2]]))[0])
+        n = self._imu_draws
+        z = self._rng.standard_normal(n) if n else self._no_normals
+        g_end = self._gyro.n_draws
+        a_end = g_end + self._accel.n_draws
+        gyro = self._gyro.corrupt(t_s, x[I_RATE], z[:g_end])
+        accel = self._accel.corrupt(
+            t_s, np.asarray(specific_force_frd, dtype=float), z[g_end:a_end]
+        )
+        baro = float(self._baro.corrupt(t_s, -x[2:3], z[a_end:n])[0])
 
         lost = self.gps_lost_at(t_s)
         fresh = False
@@ -168,8 +185,11 @@ class SensorSuite:
                 t_s if self._next_gps_t_s is None else self._next_gps_t_s
             ) + self._gps_period_s
             if not lost:
-                self._gps_pos_ned_m = self._gps_pos.corrupt(t_s, x[I_POS].copy())
-                self._gps_vel_ned_m_s = self._gps_vel.corrupt(t_s, x[I_VEL].copy())
+                n = self._gps_draws
+                z = self._rng.standard_normal(n) if n else self._no_normals
+                p_end = self._gps_pos.n_draws
+                self._gps_pos_ned_m = self._gps_pos.corrupt(t_s, x[I_POS], z[:p_end])
+                self._gps_vel_ned_m_s = self._gps_vel.corrupt(t_s, x[I_VEL], z[p_end:n])
                 fresh = True
         return SensorReadings(
             t_s=t_s,
