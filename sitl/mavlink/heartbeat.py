@@ -67,6 +67,8 @@ class HeartbeatService:
 
     def tick_on_change(self, t_s: float) -> list[Outgoing]:
         """A heartbeat only if armed state or mode changed since the last one."""
+        if self._last_state is None:
+            return []  # nothing sent yet: the periodic tick sends the first one
         status = self._autopilot.status()
         if (status.armed, status.mode) == self._last_state:
             return []
