@@ -173,7 +173,8 @@ class _Leg:
 
     @property
     def done(self) -> bool:
-        return self.s_m >= self.length_m
+        # At the end and stopped: the zero-speed step keeps each handover within a·dt.
+        return self.s_m >= self.length_m and self.v_m_s == 0.0
 
     def _limits(self, p: Mapping[str, float], xy_speed_m_s: float) -> tuple[float, float]:
         u_h = math.hypot(self.unit[0], self.unit[1])
@@ -195,21 +196,28 @@ class _Leg:
     def step(
         self, dt_s: float, p: Mapping[str, float], xy_speed_m_s: float, z_up_m_s: float | None
     ) -> None:
-        if self.done:
-            self.v_m_s, self.acc_m_s2 = 0.0, 0.0
+        if self.s_m >= self.length_m:
+            self.acc_m_s2 = -self.v_m_s / dt_s if dt_s > 0 else 0.0
+            self.v_m_s = 0.0
             return
         v_lim, a_lim = self._limits(p, xy_speed_m_s)
         if z_up_m_s is not None and self.unit[2] < -1e-9:
             v_lim = min(v_lim, z_up_m_s / -self.unit[2])
+        if dt_s <= 0.0:
+            return
         remaining = self.length_m - self.s_m
         v_old = self.v_m_s
         v = min(v_old + a_lim * dt_s, v_lim) if v_old < v_lim else max(v_old - a_lim * dt_s, v_lim)
-        v = min(v, math.sqrt(2.0 * a_lim * remaining))
-        self.s_m += 0.5 * (v_old + v) * dt_s
+        # Largest speed from which steps of a·dt less speed still stop within `remaining`
+        # (the discrete form of sqrt(2·a·d)), so the last step never brakes harder than a.
+        a_dt = a_lim * dt_s
+        v_stop = a_dt * (math.sqrt(0.25 + 2.0 * remaining / (a_dt * dt_s)) - 0.5)
+        v = min(v, v_stop)
+        self.s_m += v * dt_s
         self.v_m_s = v
-        self.acc_m_s2 = (v - v_old) / dt_s if dt_s > 0 else 0.0
-        if self.s_m >= self.length_m - 1e-4:
-            self.s_m, self.v_m_s, self.acc_m_s2 = self.length_m, 0.0, 0.0
+        self.acc_m_s2 = (v - v_old) / dt_s
+        if self.s_m >= self.length_m - 1e-9:
+            self.s_m = self.length_m  # speed drops to zero on the next step, by at most a·dt
 
     def pos(self) -> np.ndarray:
         return self.start + self.s_m * self.unit
@@ -318,6 +326,7 @@ class Autopilot(AutopilotPort):
         self._takeoff_target_ned_m = np.zeros(3)
         self._rtl_phase = _RtlPhase.CLIMB
         self._last_setpoint_pos: np.ndarray | None = None
+        self._last_setpoint_vel: np.ndarray | None = None
 
         # Manual sticks.
         self._sticks = (0.0, 0.0, 0.5, 0.0)
@@ -842,9 +851,15 @@ class Autopilot(AutopilotPort):
             self._say("Mission finished", SEV_INFO)
             last = self._mission[self._mission_seq].command
             if last not in (CMD_NAV_LAND, CMD_NAV_RETURN_TO_LAUNCH):
-                hold = self._current_sp_pos()
+                # Hold at the last waypoint: finish the leg being flown, then loiter there.
+                leg, yaw = self._leg, self._leg_yaw_rad
+                hold = leg.end.copy() if leg is not None else self._current_sp_pos()
                 self._enter_mode(FlightMode.AUTO_LOITER, t_s)
                 self._hold_ned_m = hold
+                if leg is not None and not leg.done:
+                    self._leg, self._leg_yaw_rad = leg, yaw
+                if yaw is not None:
+                    self._hold_yaw_rad = yaw
             return
         self._mission_seq += 1
         self._mission_phase = _MissionPhase.START
@@ -888,6 +903,8 @@ class Autopilot(AutopilotPort):
         if self._mode is not FlightMode.AUTO_MISSION:
             return self._run_mode(t_s, dt)
         if self._mission_state != MISSION_STATE_ACTIVE:
+            if self._landed is LandedState.ON_GROUND:
+                return self._idle_setpoint()
             return self._hold_setpoint()
         return self._mission_step(t_s, dt)
 
@@ -970,9 +987,9 @@ class Autopilot(AutopilotPort):
         return abs(float(self._pos()[2] - target[2])) <= self._p["NAV_MC_ALT_RAD"]
 
     def _item_reached(self, it: MissionItem, leg: _Leg) -> bool:
-        # Fly-through waypoints count once inside the radius, before the profile ends.
-        fly_through = it.command == CMD_NAV_WAYPOINT and not it.params[0] > 0
-        if not leg.done and not fly_through:
+        # The setpoint stops at every waypoint (no corner cutting), which keeps the
+        # velocity feed-forward continuous and acceleration-limited across legs.
+        if not leg.done:
             return False
         radius = it.params[1] if it.command == CMD_NAV_WAYPOINT else math.nan
         if not math.isfinite(radius) or radius <= 0:
@@ -996,10 +1013,12 @@ class Autopilot(AutopilotPort):
         return self._pos().copy()
 
     def _speed_toward(self, delta: np.ndarray) -> float:
+        """Initial speed of a new leg: the last commanded velocity along it."""
         n = float(np.linalg.norm(delta))
-        if n < 1e-6:
+        last = self._last_setpoint_vel
+        if n < 1e-6 or last is None or not np.all(np.isfinite(last)):
             return 0.0
-        return max(0.0, float(self._vel() @ (delta / n)))
+        return max(0.0, float(last @ (delta / n)))
 
     def _hold_setpoint(self) -> TrajectorySetpoint:
         if not self._position_valid():
@@ -1115,9 +1134,11 @@ class Autopilot(AutopilotPort):
         yaw_rate = self._integrate_yaw(r, dt)
         pos = self._pos()
         if climb == 0.0:
-            if self._alt_hold_down_m is None:
+            # Brake first, latch the altitude once the vertical speed is small (PX4).
+            if self._alt_hold_down_m is None and abs(float(self._vel()[2])) <= 0.2:
                 self._alt_hold_down_m = float(pos[2])
-            down_sp, vz = self._alt_hold_down_m, 0.0
+            down_sp = math.nan if self._alt_hold_down_m is None else self._alt_hold_down_m
+            vz = 0.0
         else:
             self._alt_hold_down_m = None
             down_sp, vz = math.nan, -climb
@@ -1436,6 +1457,9 @@ class Autopilot(AutopilotPort):
         sp = self._run_mode(t_s, dt)
         if isinstance(sp, TrajectorySetpoint):
             self._last_setpoint_pos = np.array(sp.pos_ned_m, dtype=float)
+            vel = sp.vel_ned_m_s
+            self._last_setpoint_vel = None if vel is None else np.array(vel, dtype=float)
         else:
             self._last_setpoint_pos = None
+            self._last_setpoint_vel = None
         return sp
