@@ -218,7 +218,7 @@ class OffboardService:
             if t_s - self._last_warn_s >= self._warn_period_s:
                 self._last_warn_s = t_s
                 return self._text.outgoing(
-                    SEVERITY_WARNING, f"Offboard setpoint dropped: {exc}", link
+                    SEVERITY_WARNING, f"Offboard: {exc}", link
                 )
             return []
         self._ap.offboard_setpoint(sp, t_s)

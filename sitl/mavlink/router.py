@@ -167,8 +167,10 @@ class MavlinkVehicle:
         except Exception as exc:
             log.debug("unparseable datagram (%d bytes): %s", len(datagram), exc)
             return [], 1
-        good = [m for m in decoded if not isinstance(m, mav.MAVLink_bad_data)]
-        return good, len(decoded) - len(good)
+        # MAVLink_unknown: a message id outside the dialect, so its CRC cannot be checked.
+        good = [m for m in decoded if not isinstance(m, mav.MAVLink_bad_data | mav.MAVLink_unknown)]
+        truncated = 1 if parser.buf_len() > 0 else 0  # a frame cut short by the datagram end
+        return good, len(decoded) - len(good) + truncated
 
     def receive(
         self, datagram: bytes, peer: Hashable, t_s: float | None = None
