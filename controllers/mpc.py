@@ -211,6 +211,7 @@ class AttitudeMPC:
         self._dmax: Vec3f | None = (
             None if rate is None else (rate[0] * cfg.ts_s, rate[1] * cfg.ts_s, rate[2] * cfg.ts_s)
         )
+        self._dmax_arr = np.asarray(self._dmax if self._dmax is not None else (0.0, 0.0, 0.0))
         self._solver: osqp.OSQP | None = None
         self.qp_failures = 0
         if cfg.solver == "osqp":
@@ -250,8 +251,8 @@ class AttitudeMPC:
             verbose=False,
             warm_starting=True,
             polishing=False,
-            eps_abs=1e-6,
-            eps_rel=1e-6,
+            eps_abs=1e-8,
+            eps_rel=1e-8,
             max_iter=4000,
         )
         self._solver = solver
@@ -267,17 +268,29 @@ class AttitudeMPC:
     def _qp_move(self, z: list[float]) -> list[float]:
         assert self._solver is not None
         zv = np.array(z)
+        # The QP is convex: if the unconstrained optimum (eq. 45) is feasible it is
+        # the QP's solution, exactly, and no solver noise enters the integrating
+        # u = u(k−1) + δu. OSQP runs only when a bound would be violated.
+        du_all = self.gain_full @ zv
+        nc = self.config.nc_horizon
+        up = np.array(self._u_prev)
+        feasible = True
+        if self._dmax is not None:
+            feasible = bool(np.all(np.abs(du_all) <= np.tile(self._dmax_arr, nc)))
+        if feasible and self._tmax is not None:
+            u_path = up + np.cumsum(du_all.reshape(nc, 3), axis=0)
+            feasible = bool(np.all(np.abs(u_path) <= self._pos_tmax))
+        if feasible:
+            return du_all[:3].tolist()
         q = (self._m_d @ zv[3:] - self._m_e @ zv[:3]) * self._cost_scale
         if self._tmax is not None:
-            nc = self.config.nc_horizon
-            up = np.array(self._u_prev)
             self._l[: self._n_u_rows] = np.tile(self._neg_tmax - up, nc)
             self._u[: self._n_u_rows] = np.tile(self._pos_tmax - up, nc)
         self._solver.update(q=q, l=self._l, u=self._u)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         if res.info.status_val not in (1, 2):  # solved / solved inaccurate
             self.qp_failures += 1
-            return self._clip_move(self._gain_move(z))
+            return self._clip_move(du_all[:3].tolist())
         x = res.x
         return [float(x[0]), float(x[1]), float(x[2])]
 

@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 from controllers.airframe import Airframe
 from controllers.attitude import (
     AttitudeP,
+    AttitudePD,
     AttitudePDGains,
     AttitudePGains,
-    AttitudePD,
     AttitudeTarget,
     default_attitude_pd_gains,
     design_attitude_pd,
@@ -100,8 +100,13 @@ def test_pd_large_step_respects_torque_limits() -> None:
 def test_pd_yaw_error_takes_short_way_across_pi() -> None:
     pd = AttitudePD(default_attitude_pd_gains(AF))
     # At ψ = 179°, target −179° lies 2° further positive.
-    tau = pd.update_euler(0.0, 0.0, math.radians(179), [0.0, 0.0, 0.0],
-                          AttitudeTarget(0.0, 0.0, math.radians(-179), AF.weight_n))
+    tau = pd.update_euler(
+        0.0,
+        0.0,
+        math.radians(179),
+        [0.0, 0.0, 0.0],
+        AttitudeTarget(0.0, 0.0, math.radians(-179), AF.weight_n),
+    )
     assert tau[2] > 0.0
     assert tau[2] == pytest.approx(pd.gains.kp_nm_rad[2] * math.radians(2.0), rel=1e-6)
 
@@ -110,7 +115,7 @@ def test_pd_quaternion_entry_matches_euler_entry() -> None:
     pd = AttitudePD(default_attitude_pd_gains(AF))
     target = AttitudeTarget(0.1, 0.2, -0.3, AF.weight_n)
     q = euler_to_quat(0.05, -0.02, 0.4)
-    r, p, y = quat_to_euler(q)
+    r, p, y = quat_to_euler(q.tolist())
     rate = np.array([0.1, -0.2, 0.3])
     assert pd.update(q, rate, target) == pytest.approx(pd.update_euler(r, p, y, rate, target))
 
@@ -141,7 +146,10 @@ def test_torque_limits_hold_collective_at_hover() -> None:
     ],
 )
 def test_bad_pd_gains_rejected(kwargs: dict[str, tuple[float, ...]]) -> None:
-    base: dict[str, tuple[float, ...]] = {"kp_nm_rad": (1.0, 1.0, 1.0), "kd_nm_s_rad": (1.0, 1.0, 1.0)}
+    base: dict[str, tuple[float, ...]] = {
+        "kp_nm_rad": (1.0, 1.0, 1.0),
+        "kd_nm_s_rad": (1.0, 1.0, 1.0),
+    }
     base.update(kwargs)
     with pytest.raises(ValueError):
         AttitudePDGains(**base)  # type: ignore[arg-type]
@@ -154,8 +162,12 @@ def test_bad_p_gains_rejected() -> None:
 
 @settings(max_examples=40, deadline=None)
 @given(
-    r=st.floats(-1.0, 1.0), p=st.floats(-1.0, 1.0), y=st.floats(-3.0, 3.0),
-    dr=st.floats(-0.3, 0.3), dp=st.floats(-0.3, 0.3), dy=st.floats(-0.3, 0.3),
+    r=st.floats(-1.0, 1.0),
+    p=st.floats(-1.0, 1.0),
+    y=st.floats(-3.0, 3.0),
+    dr=st.floats(-0.3, 0.3),
+    dp=st.floats(-0.3, 0.3),
+    dy=st.floats(-0.3, 0.3),
 )
 def test_attitude_p_rates_reduce_the_error(
     r: float, p: float, y: float, dr: float, dp: float, dy: float
@@ -163,7 +175,7 @@ def test_attitude_p_rates_reduce_the_error(
     """Integrating the commanded body rates for a short time shrinks the rotation error."""
     ap = AttitudeP(AttitudePGains(k_1_s=(5.0, 5.0, 5.0), rate_max_rad_s=(50.0, 50.0, 50.0)))
     q = euler_to_quat(r, p, y)
-    qd = quat_multiply(q, euler_to_quat(dr, dp, dy))  # offset in body axes
+    qd = quat_multiply(q.tolist(), euler_to_quat(dr, dp, dy).tolist())  # offset in body axes
 
     def angle(a: np.ndarray, b: np.ndarray) -> float:
         return 2.0 * math.acos(min(1.0, abs(float(np.dot(a, b)))))
@@ -172,7 +184,7 @@ def test_attitude_p_rates_reduce_the_error(
     for _ in range(50):
         w = ap.update(q, qd)
         # q̇ = ½ q ⊗ (0, ω): body rates.
-        q = quat_normalize(q + 0.5 * 0.004 * quat_multiply(q, [0.0, *w]))
+        q = quat_normalize((q + 0.5 * 0.004 * quat_multiply(q.tolist(), [0.0, *w])).tolist())
     assert angle(q, qd) <= 0.5 * e0 + 1e-6
 
 

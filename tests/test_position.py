@@ -31,7 +31,7 @@ DT = 0.004
 
 def _thrust_accel_ned(roll: float, pitch: float, yaw: float, thrust_n: float) -> np.ndarray:
     """Acceleration of the exact rigid body: R·(0, 0, −T)/m + g e_down."""
-    r = quat_to_rotmat(euler_to_quat(roll, pitch, yaw))
+    r = quat_to_rotmat(euler_to_quat(roll, pitch, yaw).tolist())
     return r @ np.array([0.0, 0.0, -thrust_n / AF.mass_kg]) + np.array([0.0, 0.0, G])
 
 
@@ -75,10 +75,10 @@ def test_rotating_command_and_yaw_together_keeps_body_tilt(
 
 
 @settings(max_examples=40, deadline=None)
-@given(
-    a_n=st.floats(-6, 6), a_e=st.floats(-6, 6), a_d=st.floats(-4, 4), yaw=st.floats(-3, 3)
-)
-def test_exact_inversion_gives_commanded_accel(a_n: float, a_e: float, a_d: float, yaw: float) -> None:
+@given(a_n=st.floats(-6, 6), a_e=st.floats(-6, 6), a_d=st.floats(-4, 4), yaw=st.floats(-3, 3))
+def test_exact_inversion_gives_commanded_accel(
+    a_n: float, a_e: float, a_d: float, yaw: float
+) -> None:
     roll, pitch, thrust = thrust_vector_to_attitude((a_n, a_e, a_d), yaw, AF.mass_kg, G)
     acc = _thrust_accel_ned(roll, pitch, yaw, thrust)
     np.testing.assert_allclose(acc, [a_n, a_e, a_d], atol=1e-9)
@@ -86,6 +86,7 @@ def test_exact_inversion_gives_commanded_accel(a_n: float, a_e: float, a_d: floa
 
 def test_hover_gives_weight() -> None:
     alt = AltitudeController(default_altitude_gains(AF), AF.mass_kg, G)
+    thrust = math.nan
     for _ in range(100):
         thrust = alt.update(-5.0, 0.0, -5.0, DT)
     assert thrust == pytest.approx(AF.weight_n)
@@ -197,15 +198,19 @@ def test_position_controller_small_and_exact_agree_for_small_commands(exact: boo
     ],
 )
 def test_bad_altitude_gains_rejected(kwargs: dict[str, float], match: str) -> None:
-    base = {"kp_1_s2": 1.0, "ki_1_s3": 0.1, "kd_1_s": 1.0, "thrust_min_n": 1.0, "thrust_max_n": 20.0}
+    base = {
+        "kp_1_s2": 1.0,
+        "ki_1_s3": 0.1,
+        "kd_1_s": 1.0,
+        "thrust_min_n": 1.0,
+        "thrust_max_n": 20.0,
+    }
     base.update(kwargs)
     with pytest.raises(ValueError, match=match):
         AltitudeGains(**base)  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize(
-    "kwargs", [{"kd_1_s": -0.1}, {"kp_1_s2": math.inf}, {"tilt_max_rad": 2.0}]
-)
+@pytest.mark.parametrize("kwargs", [{"kd_1_s": -0.1}, {"kp_1_s2": math.inf}, {"tilt_max_rad": 2.0}])
 def test_bad_horizontal_gains_rejected(kwargs: dict[str, float]) -> None:
     base = {"kp_1_s2": 1.0, "ki_1_s3": 0.1, "kd_1_s": 1.0}
     base.update(kwargs)
