@@ -14,8 +14,9 @@ With b = 1 (the paper) the zero at −ki/kp = −Ω/(2ζ) adds overshoot; for ζ
 b = 1/2 puts the zero on the double pole −Ω and the response becomes first order,
 y = 1 − e^{−Ωt}, whose 5 % settling time is −ln(0.05)/Ω ≈ 3/Ω, the paper's own rule.
 
-Discretisation is by emulation: the PI by Tustin, the plant by zero-order hold, at Ts;
-overshoot and settling come from the discrete closed-loop step response.
+Discretisation is by emulation (scipy.signal.cont2discrete): the PI by Tustin
+('bilinear'), the plant by zero-order hold, at Ts; overshoot and settling come from the
+discrete closed-loop step response.
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-import control
 import numpy as np
 import scipy.signal
 
@@ -107,6 +107,7 @@ class RateDesign:
     settling_5pct_s: float
     motor_tau_s: float
     overshoot_pct_with_lag: float
+    """With the motor lag 1/(τs + 1) in the loop; ``inf`` if it destabilises the loop."""
     settling_5pct_s_with_lag: float
 
     @property
@@ -158,9 +159,13 @@ def plant_gain(airframe: Airframe, axis: int, plant: PlantModel = "iva") -> floa
     raise DesignError(f"plant must be 'iva' or 'tangent', got {plant!r}")
 
 
-def _tf_coeffs(sys: control.TransferFunction) -> tuple[np.ndarray, np.ndarray]:
-    num, den = control.tfdata(sys)
-    return np.atleast_1d(np.squeeze(num[0][0])), np.atleast_1d(np.squeeze(den[0][0]))
+def _sample(
+    num: list[float], den: list[float], ts_s: float, method: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """scipy.signal.cont2discrete of a SISO transfer function, leading zeros stripped."""
+    result = scipy.signal.cont2discrete((num, den), ts_s, method=method)
+    num_z, den_z = result[0], result[1]  # type: ignore[index]
+    return np.trim_zeros(np.atleast_1d(np.squeeze(num_z)), "f"), np.asarray(den_z, dtype=float)
 
 
 def _closed_loop_z(
@@ -168,9 +173,9 @@ def _closed_loop_z(
 ) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
     """Discrete Y/R of Tustin PI (P on b·r − y) around the ZOH-sampled plant."""
     plant_den = [1.0, 0.0] if tau_s <= 0.0 else [tau_s, 1.0, 0.0]
-    pn, pd = _tf_coeffs(control.sample_system(control.tf([theta], plant_den), ts_s, "zoh"))
-    cn, cd = _tf_coeffs(control.sample_system(control.tf([kp, ki], [1.0, 0.0]), ts_s, "tustin"))
-    fn, fd = _tf_coeffs(control.sample_system(control.tf([b * kp, ki], [1.0, 0.0]), ts_s, "tustin"))
+    pn, pd = _sample([theta], plant_den, ts_s, "zoh")
+    cn, cd = _sample([kp, ki], [1.0, 0.0], ts_s, "bilinear")
+    fn, fd = _sample([b * kp, ki], [1.0, 0.0], ts_s, "bilinear")
     # Both Tustin PIs share the integrator pole z = 1; normalise to (c0 z + c1)/(z − 1).
     cn, fn = cn / cd[0], fn / fd[0]
     if not np.allclose(cd / cd[0], [1.0, -1.0]) or not np.allclose(fd / fd[0], [1.0, -1.0]):
@@ -233,7 +238,12 @@ def design_pi_rate(
     m = _step_of(num, den, ts_s)
     if tau > 0.0:
         num_l, den_l, _ = _closed_loop_z(theta, kp, ki, setpoint_weight, ts_s, tau)
-        m_lag = _step_of(num_l, den_l, ts_s)
+        try:
+            m_lag = _step_of(num_l, den_l, ts_s)
+        except DesignError:
+            # The lag figures are diagnostics: a loop the motor lag destabilises
+            # (continuous limit 2ζΩ > τΩ²) reports infinite overshoot and settling.
+            m_lag = StepMetrics(math.inf, math.inf, math.nan)
     else:
         m_lag = m
     half = ts_s / 2.0

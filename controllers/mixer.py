@@ -40,8 +40,10 @@ def decoupling_matrices(airframe: Airframe) -> tuple[np.ndarray, np.ndarray]:
     pinv = np.linalg.pinv(airframe.allocation_matrix())
     g = pinv[:, 1:] @ np.diag(decoupling_gains_n_m(airframe))
     h = 4.0 * pinv[:, :1]
-    # Strip round-off so the plus frame yields the paper's integers bit for bit.
-    g[np.abs(g) < 1e-12] = 0.0
+    # Strip pinv round-off so the plus frame yields the paper's integers bit for bit.
+    for m in (g, h):
+        near = np.abs(m - np.round(m)) < 1e-12
+        m[near] = np.round(m[near])
     return g, h
 
 
@@ -113,7 +115,9 @@ class WrenchMixer:
         # Largest yaw scale k ∈ [0, 1] such that span(d_rp + k·d_y) ≤ f_max: every pair
         # (i, j) bounds k linearly, and k = 0 is feasible after step (1).
         k = 1.0
-        for yi, ri in zip(d_y, d_rp, strict=True):
+        full = [a + b for a, b in zip(d_rp, d_y, strict=True)]
+        pairs = zip(d_y, d_rp, strict=True) if max(full) - min(full) > f_max else ()
+        for yi, ri in pairs:
             for yj, rj in zip(d_y, d_rp, strict=True):
                 slope = yi - yj
                 if slope > 0.0:

@@ -15,8 +15,10 @@ Every continuous term is emulated with the bilinear (Tustin) map s = 2/Ts·(z−
     derivative   D_k = a·D_{k−1} + c·(x_k − x_{k−1}),  a = (2T_f − Ts)/(2T_f + Ts),
                                                        c = 2·kd/(2T_f + Ts)
 
-When the gate closes the whole increment is dropped and the stored g_{k−1} is
-zeroed, so a saturated integrator is frozen exactly (not half a step later).
+When the gate closes, the integrator advances only as far as brings the output onto
+the limit (the sampled image of eq. 17, where the continuous integrator runs until the
+output touches u_max) and then holds; the stored g_{k−1} is zeroed so the frozen
+integrator does not creep half a step later.
 
 The hot call :meth:`Pid.update` works on plain Python floats only: the rate loop
 runs at 250 Hz inside a simulator that must run ≥ 100× real time.
@@ -190,8 +192,20 @@ class Pid:
         lo = self._lo
         frozen = False
         # Eq. 16-17: integrate only inside the limits, or when e pushes back inside.
-        if self._use_aw and ((u >= hi and e > 0.0) or (u <= lo and e < 0.0)):
+        if self._use_aw and u >= hi and e > 0.0:
+            # Integrate only up to the limit, then hold: the continuous eq. 17 runs the
+            # integrator until the output touches u_max, never past it.
             frozen = True
+            i_lim = hi - p - d
+            if i_lim > self._i:
+                self._i = i_lim
+            u = p + self._i + d
+            self._g_prev = 0.0
+        elif self._use_aw and u <= lo and e < 0.0:
+            frozen = True
+            i_lim = lo - p - d
+            if i_lim < self._i:
+                self._i = i_lim
             u = p + self._i + d
             self._g_prev = 0.0
         else:

@@ -35,6 +35,7 @@ from controllers.mixer import InputDecoupling, decoupling_gains_n_m
 from controllers.pid import GainError, Pid, PidGains
 
 Triple = tuple[float, float, float]
+Quad = tuple[float, float, float, float]
 
 
 def _triple(name: str, value: Sequence[float]) -> Triple:
@@ -86,7 +87,10 @@ class RateGains:
 
 @runtime_checkable
 class RateController(Protocol):
-    last_u_r: Sequence[float]
+    @property
+    def last_u_r(self) -> Quad:
+        """(u_r0, u_r1, u_r2, u_r3) of the last update, in the controller's units."""
+        ...
 
     def update(
         self,
@@ -155,7 +159,7 @@ class IvaRateController:
         # R0: fraction of the nominal full thrust, so r0 keeps its meaning on any battery.
         self.f_max_motor_n = airframe.max_thrust_n() / 4.0
         self._alloc = airframe.allocation_matrix()
-        self.last_u_r: Triple | tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self.last_u_r: Quad = (0.0, 0.0, 0.0, 0.0)
         self.last_ppm = np.full(4, airframe.theta_c_unit)
         self._last_v = airframe.nominal_voltage_v
 
@@ -220,7 +224,7 @@ class PidRateController:
         )
         self.f_max_motor_n = airframe.max_thrust_n() / 4.0
         self._alloc = airframe.allocation_matrix()
-        self.last_u_r: Triple | tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self.last_u_r: Quad = (0.0, 0.0, 0.0, 0.0)
         self.last_ppm = np.full(4, airframe.theta_c_unit)
 
     @property
