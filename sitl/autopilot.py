@@ -1288,7 +1288,10 @@ class Autopilot(AutopilotPort):
         if hb is not None and not self._gcs_lost and self._armed and t_s - hb > p["COM_DL_LOSS_T"]:
             self._gcs_lost = True
             action = self._action_from(p["NAV_DLL_ACT"])
-            if action is None:
+            if int(p["NAV_DLL_ACT"]) in (5, 6):
+                self._say("Data link lost", SEV_WARNING)
+                self._do_disarm(t_s, ": data link lost", SEV_CRITICAL)  # terminate / disarm
+            elif action is None:
                 self._say("Data link lost", SEV_WARNING)
             else:
                 self._failsafe_to(action, t_s, "Data link lost")
@@ -1308,7 +1311,10 @@ class Autopilot(AutopilotPort):
                 self._failsafe = "Offboard signal lost"
                 if action in _POSITION_MODES and not self._position_valid():
                     action = FlightMode.AUTO_LAND
-                self._enter_mode(action, t_s, "Failsafe: ")
+                if code in (6, 7):
+                    self._do_disarm(t_s, ": offboard lost", SEV_CRITICAL)  # terminate / disarm
+                else:
+                    self._enter_mode(action, t_s, "Failsafe: ")
         # Manual control in a stick-driven mode.
         if self._mode in _MANUAL_MODES and self._armed and not self._sticks_fresh(t_s):
             self._rc_lost = True
@@ -1317,7 +1323,10 @@ class Autopilot(AutopilotPort):
                 action = FlightMode.AUTO_LAND
             self._say("Manual control lost", SEV_WARNING)
             self._failsafe = "Manual control lost"
-            self._enter_mode(action, t_s, "Failsafe: ")
+            if int(p["NAV_RCL_ACT"]) in (5, 6):
+                self._do_disarm(t_s, ": manual control lost", SEV_CRITICAL)
+            else:
+                self._enter_mode(action, t_s, "Failsafe: ")
         # Battery.
         frac = self._battery_fraction()
         if frac is not None and self._armed:

@@ -721,3 +721,24 @@ def test_bad_construction_and_tick_inputs_raise_value_error() -> None:
         ap.tick(0.5, est, AuxTelemetry())
     with pytest.raises(ValueError, match="finite"):
         ap.tick(math.nan, est, AuxTelemetry())
+
+
+def test_gcs_loss_with_nav_dll_act_off_only_warns() -> None:
+    sim = Sim({"NAV_DLL_ACT": 0.0, "COM_DL_LOSS_T": 2.0})
+    sim.gcs_period_s = 1.0
+    sim.takeoff_to_hold()
+    sim.gcs_period_s = None
+    sim.run(3.0)
+    assert sim.ap.status().mode is FlightMode.AUTO_LOITER
+    assert "Data link lost" in sim.texts()
+
+
+def test_param_change_takes_effect_in_flight() -> None:
+    sim = Sim()
+    sim.takeoff_to_hold()
+    sim.ap.param_changed("MPC_LAND_SPEED", 0.4)
+    assert sim.ap.land(sim.t).ok
+    sim.run(1.5)
+    assert float(sim.veh.vel[2]) == pytest.approx(0.4, abs=0.03)
+    with pytest.raises(ValueError, match="finite"):
+        sim.ap.param_changed("MPC_LAND_SPEED", math.inf)
