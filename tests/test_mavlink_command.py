@@ -7,8 +7,8 @@ import math
 import pytest
 
 from sitl.mavlink import mavlink2 as mav
-from sitl.mavlink.testing import API_PEER, GCS_PEER, Harness, of_type
 from sitl.mavlink.telemetry import CAPABILITIES
+from sitl.mavlink.testing import API_PEER, GCS_PEER, Harness, of_type
 from sitl.vehicle_api import FlightMode, LandedState
 
 NAN = math.nan
@@ -83,7 +83,9 @@ def test_takeoff_amsl_altitude_becomes_height_above_home():
     h = Harness()
     h.ap.armed = True
     assert h.ap.home is not None
-    h.send(h.command_long(mav.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, h.ap.home.alt_amsl_m + 7))
+    h.send(
+        h.command_long(mav.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, h.ap.home.alt_amsl_m + 7)
+    )
     _, _, alt_rel = h.ap.calls[-1]
     assert alt_rel == pytest.approx(7.0, abs=1e-3)
 
@@ -217,8 +219,9 @@ def test_message_interval_for_an_unknown_message_is_denied():
 @pytest.mark.parametrize("frame", [0, 5])
 def test_reposition_command_int_with_amsl_frames(frame: int):
     h = Harness()
-    cmd = h.command_int(mav.MAV_CMD_DO_REPOSITION, frame, (NAN, 1, NAN, 0.5),
-                        473_980_000, 85_460_000, 500.0)  # fmt: skip
+    cmd = h.command_int(
+        mav.MAV_CMD_DO_REPOSITION, frame, (NAN, 1, NAN, 0.5), 473_980_000, 85_460_000, 500.0
+    )
     replies = h.send(cmd)
     assert _ack(replies, mav.MAV_CMD_DO_REPOSITION).result == mav.MAV_RESULT_ACCEPTED
     _, target, yaw, _ = h.ap.calls[-1]
@@ -229,8 +232,11 @@ def test_reposition_command_int_with_amsl_frames(frame: int):
 @pytest.mark.parametrize("frame", [3, 6])
 def test_reposition_relative_frames_add_home_altitude(frame: int):
     h = Harness()
-    h.send(h.command_int(mav.MAV_CMD_DO_REPOSITION, frame, (NAN, 1, NAN, NAN),
-                         473_980_000, 85_460_000, 10.0))  # fmt: skip
+    h.send(
+        h.command_int(
+            mav.MAV_CMD_DO_REPOSITION, frame, (NAN, 1, NAN, NAN), 473_980_000, 85_460_000, 10.0
+        )
+    )
     _, target, yaw, _ = h.ap.calls[-1]
     assert target.alt_amsl_m == pytest.approx(h.ap.home.alt_amsl_m + 10.0)  # type: ignore[union-attr]
     assert yaw is None
@@ -238,8 +244,9 @@ def test_reposition_relative_frames_add_home_altitude(frame: int):
 
 def test_reposition_to_an_impossible_latitude_is_denied():
     h = Harness()
-    replies = h.send(h.command_int(mav.MAV_CMD_DO_REPOSITION, 0, (NAN, 1, NAN, NAN),
-                                   950_000_000, 0, 10.0))  # fmt: skip
+    replies = h.send(
+        h.command_int(mav.MAV_CMD_DO_REPOSITION, 0, (NAN, 1, NAN, NAN), 950_000_000, 0, 10.0)
+    )
     assert _ack(replies, mav.MAV_CMD_DO_REPOSITION).result == mav.MAV_RESULT_DENIED
     assert not any(c[0] == "reposition" for c in h.ap.calls)
 

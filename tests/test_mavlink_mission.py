@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 from hypothesis import given, settings
@@ -13,8 +14,16 @@ from sitl.mavlink.testing import API_PEER, GCS_PEER, Harness, of_type
 MISSION = mav.MAV_MISSION_TYPE_MISSION
 
 
-def _item(seq: int, lat_e7: int = 473_977_420, lon_e7: int = 85_455_940, z: float = 10.0,
-          frame: int = 6, command: int = 16, params=(0.0, 3.0, 0.0, math.nan), mtype: int = 0):  # fmt: skip
+def _item(
+    seq: int,
+    lat_e7: int = 473_977_420,
+    lon_e7: int = 85_455_940,
+    z: float = 10.0,
+    frame: int = 6,
+    command: int = 16,
+    params: tuple[float, float, float, float] = (0.0, 3.0, 0.0, math.nan),
+    mtype: int = 0,
+):
     return mav.MAVLink_mission_item_int_message(
         1, 1, seq, frame, command, 1 if seq == 0 else 0, 1, *params, lat_e7, lon_e7, z, mtype
     )
@@ -39,8 +48,15 @@ def _upload(h: Harness, items, peer=API_PEER):
 def _three_items():
     return [
         _item(0),
-        _item(1, command=mav.MAV_CMD_DO_CHANGE_SPEED, frame=2, params=(1.0, 5.0, -1.0, 0.0),
-              lat_e7=0, lon_e7=0, z=0.0),  # fmt: skip
+        _item(
+            1,
+            command=mav.MAV_CMD_DO_CHANGE_SPEED,
+            frame=2,
+            params=(1.0, 5.0, -1.0, 0.0),
+            lat_e7=0,
+            lon_e7=0,
+            z=0.0,
+        ),
         _item(2, 473_987_420, 85_465_940, 15.0, frame=3),
     ]
 
@@ -65,12 +81,20 @@ def test_download_returns_what_was_uploaded():
     count = of_type(replies, "MISSION_COUNT")
     assert [c.count for c in count] == [3]
     for it in items:
-        got = of_type(h.send(mav.MAVLink_mission_request_int_message(1, 1, it.seq, MISSION),
-                             GCS_PEER), "MISSION_ITEM_INT")  # fmt: skip
+        got = of_type(
+            h.send(mav.MAVLink_mission_request_int_message(1, 1, it.seq, MISSION), GCS_PEER),
+            "MISSION_ITEM_INT",
+        )
         assert len(got) == 1
         g = got[0]
-        assert (g.seq, g.frame, g.command, g.x, g.y, g.z) == (it.seq, it.frame, it.command,
-                                                             it.x, it.y, it.z)  # fmt: skip
+        assert (g.seq, g.frame, g.command, g.x, g.y, g.z) == (
+            it.seq,
+            it.frame,
+            it.command,
+            it.x,
+            it.y,
+            it.z,
+        )
     assert of_type(h.send(mav.MAVLink_mission_request_int_message(1, 1, 3, MISSION)), "MISSION_ACK")
 
 
@@ -81,9 +105,11 @@ def test_missing_item_is_re_requested_then_upload_cancelled_and_mission_kept():
     replies = h.send(mav.MAVLink_mission_count_message(1, 1, 2, MISSION))
     assert _requests(replies) == [0]
     msgs = h.run(5.0, dt_s=0.01)
-    re_requests = [(m.seq, round(t, 2)) for m, p, t in msgs if m.get_type() == "MISSION_REQUEST_INT"]
+    re_requests = [
+        (m.seq, round(t, 2)) for m, p, t in msgs if m.get_type() == "MISSION_REQUEST_INT"
+    ]
     assert [s for s, _ in re_requests] == [0] * 5
-    gaps = [b - a for (_, a), (_, b) in zip(re_requests, re_requests[1:], strict=False)]
+    gaps = [b - a for (_, a), (_, b) in itertools.pairwise(re_requests)]
     assert all(abs(g - 0.25) < 0.02 for g in gaps)
     acks = [m for m, _, _ in msgs if m.get_type() == "MISSION_ACK"]
     assert [a.type for a in acks] == [mav.MAV_MISSION_OPERATION_CANCELLED]
@@ -168,8 +194,9 @@ def test_fence_and_rally_accept_only_empty_plans():
         assert _acks(h.send(mav.MAVLink_mission_count_message(1, 1, 3, mtype))) == [
             mav.MAV_MISSION_UNSUPPORTED
         ]
-        count = of_type(h.send(mav.MAVLink_mission_request_list_message(1, 1, mtype)),
-                        "MISSION_COUNT")  # fmt: skip
+        count = of_type(
+            h.send(mav.MAVLink_mission_request_list_message(1, 1, mtype)), "MISSION_COUNT"
+        )
         assert [c.count for c in count] == [0]
 
 
@@ -179,7 +206,9 @@ def test_clear_all_empties_the_mission():
     replies = h.send(mav.MAVLink_mission_clear_all_message(1, 1, MISSION))
     assert _acks(replies) == [mav.MAV_MISSION_ACCEPTED]
     assert h.ap.mission == []
-    count = of_type(h.send(mav.MAVLink_mission_request_list_message(1, 1, MISSION)), "MISSION_COUNT")
+    count = of_type(
+        h.send(mav.MAVLink_mission_request_list_message(1, 1, MISSION)), "MISSION_COUNT"
+    )
     assert count[0].count == 0
 
 
@@ -206,14 +235,21 @@ _lon = st.integers(-1_800_000_000, 1_800_000_000)
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.lists(st.tuples(_lat, _lon, st.floats(-100, 1000), st.sampled_from([0, 3, 5, 6])),
-                min_size=1, max_size=12))  # fmt: skip
+@given(
+    st.lists(
+        st.tuples(_lat, _lon, st.floats(-100, 1000), st.sampled_from([0, 3, 5, 6])),
+        min_size=1,
+        max_size=12,
+    )
+)
 def test_any_valid_mission_round_trips_through_upload_and_download(points):
     h = Harness()
     items = [_item(i, la, lo, z, frame=f) for i, (la, lo, z, f) in enumerate(points)]
     assert _acks(_upload(h, items)) == [mav.MAV_MISSION_ACCEPTED]
     for it in items:
-        g = of_type(h.send(mav.MAVLink_mission_request_int_message(1, 1, it.seq, MISSION)),
-                    "MISSION_ITEM_INT")[0]  # fmt: skip
+        g = of_type(
+            h.send(mav.MAVLink_mission_request_int_message(1, 1, it.seq, MISSION)),
+            "MISSION_ITEM_INT",
+        )[0]
         assert (g.x, g.y, g.frame) == (it.x, it.y, it.frame)
         assert g.z == it.z or abs(g.z - it.z) <= 1e-6 * max(1.0, abs(it.z))

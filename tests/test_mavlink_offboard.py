@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,14 +18,22 @@ from sitl.mavlink.testing import Harness, of_type
 NAN = math.nan
 
 
-def _local(mask: int, frame: int = 1, pos=(1.0, 2.0, -3.0), vel=(0.5, -0.5, 0.1),
-           acc=(0.2, 0.3, -0.4), yaw=0.7, yaw_rate=0.1, target=(1, 1)):  # fmt: skip
+def _local(
+    mask: int,
+    frame: int = 1,
+    pos: tuple[float, float, float] = (1.0, 2.0, -3.0),
+    vel: tuple[float, float, float] = (0.5, -0.5, 0.1),
+    acc: tuple[float, float, float] = (0.2, 0.3, -0.4),
+    yaw=0.7,
+    yaw_rate=0.1,
+    target=(1, 1),
+):
     return mav.MAVLink_set_position_target_local_ned_message(
         0, target[0], target[1], frame, mask, *pos, *vel, *acc, yaw, yaw_rate
     )
 
 
-def _last(h: Harness):
+def _last(h: Harness) -> Any:
     assert h.ap.setpoints, "nothing was forwarded"
     return h.ap.setpoints[-1][0]
 
@@ -115,9 +124,23 @@ def test_global_setpoint_becomes_ned_relative_to_home(frame):
     # 0.0001 deg north of home (about 11.1 m), 20 m above home.
     alt = home.alt_amsl_m + 20.0 if frame == 5 else 20.0
     msg = mav.MAVLink_set_position_target_global_int_message(
-        0, 1, 1, frame, 2552, round((home.lat_deg + 1e-4) * 1e7), round(home.lon_deg * 1e7),
-        alt, 0, 0, 0, 0, 0, 0, 0.0, 0.0,
-    )  # fmt: skip
+        0,
+        1,
+        1,
+        frame,
+        2552,
+        round((home.lat_deg + 1e-4) * 1e7),
+        round(home.lon_deg * 1e7),
+        alt,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0.0,
+        0.0,
+    )
     h.send(msg)
     pos = _last(h).pos_ned_m
     assert pos[0] == pytest.approx(6_378_137.0 * math.radians(1e-4), abs=0.02)
@@ -127,8 +150,11 @@ def test_global_setpoint_becomes_ned_relative_to_home(frame):
 def test_global_setpoint_without_home_is_dropped():
     h = Harness()
     h.ap.home = None
-    h.send(mav.MAVLink_set_position_target_global_int_message(
-        0, 1, 1, 6, 2552, 0, 0, 10.0, 0, 0, 0, 0, 0, 0, 0.0, 0.0))  # fmt: skip
+    h.send(
+        mav.MAVLink_set_position_target_global_int_message(
+            0, 1, 1, 6, 2552, 0, 0, 10.0, 0, 0, 0, 0, 0, 0, 0.0, 0.0
+        )
+    )
     assert h.ap.setpoints == []
 
 
@@ -154,7 +180,12 @@ def test_attitude_target_mask_128_gives_body_rates():
 
 @pytest.mark.parametrize(
     ("mask", "q", "thrust"),
-    [(7, [NAN, 0, 0, 0], 0.5), (7, [0, 0, 0, 0], 0.5), (7, [1, 0, 0, 0], NAN), (135, [1, 0, 0, 0], 0.5)],
+    [
+        (7, [NAN, 0, 0, 0], 0.5),
+        (7, [0, 0, 0, 0], 0.5),
+        (7, [1, 0, 0, 0], NAN),
+        (135, [1, 0, 0, 0], 0.5),
+    ],
 )
 def test_unusable_attitude_targets_are_dropped(mask, q, thrust):
     h = Harness()
@@ -168,11 +199,13 @@ def test_manual_control_is_scaled_to_unit_sticks():
     assert h.ap.manual == [(0.1, -0.2, 0.5, 0.3, 0.0)]
 
 
-@pytest.mark.parametrize("xyzr", [(1001, 0, 500, 0), (0, 0, -1, 0), (0, 0, 500, 32767),
-                                  (0, 0, 1001, 0)])  # fmt: skip
+@pytest.mark.parametrize(
+    "xyzr", [(1001, 0, 500, 0), (0, 0, -1, 0), (0, 0, 500, 32767), (0, 0, 1001, 0)]
+)
 def test_manual_control_out_of_range_is_ignored(xyzr):
     h = Harness()
-    h.send(mav.MAVLink_manual_control_message(1, *xyzr, 0))
+    x, y, z, r = xyzr
+    h.send(mav.MAVLink_manual_control_message(1, x, y, z, r, 0))
     assert h.ap.manual == [] and h.vehicle.manual.ignored == 1
 
 

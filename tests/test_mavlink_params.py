@@ -39,9 +39,23 @@ def test_table_has_the_px4_names_clients_rely_on():
     assert store.definition("RTL_RETURN_ALT").type is ParamType.REAL32
     assert store.get("COM_DL_LOSS_T") == 10.0 and store.get("COM_OF_LOSS_T") == 1.0
     assert store.get("COM_RC_LOSS_T") == 0.5
-    for name in ("MC_ROLLRATE_P", "MC_PITCHRATE_I", "MC_YAWRATE_D", "MC_ROLL_P", "MPC_XY_P",
-                 "MPC_Z_P", "SIM_RATE_CTRL", "SIM_ATT_CTRL", "SIM_MOTOR_FAIL", "SIM_GPS_BLOCK",
-                 "SIM_WIND_N", "SIM_WIND_E", "SIM_WIND_TURB", "BAT1_CAPACITY", "NAV_DLL_ACT"):  # fmt: skip
+    for name in (
+        "MC_ROLLRATE_P",
+        "MC_PITCHRATE_I",
+        "MC_YAWRATE_D",
+        "MC_ROLL_P",
+        "MPC_XY_P",
+        "MPC_Z_P",
+        "SIM_RATE_CTRL",
+        "SIM_ATT_CTRL",
+        "SIM_MOTOR_FAIL",
+        "SIM_GPS_BLOCK",
+        "SIM_WIND_N",
+        "SIM_WIND_E",
+        "SIM_WIND_TURB",
+        "BAT1_CAPACITY",
+        "NAV_DLL_ACT",
+    ):
         assert name in store
 
 
@@ -126,10 +140,14 @@ def test_request_list_sends_every_param_with_count_and_index():
 
 def test_read_by_name_and_by_index_agree():
     h = Harness()
-    by_name = _value(h.send(mav.MAVLink_param_request_read_message(1, 1, b"MIS_TAKEOFF_ALT", -1)),
-                     "MIS_TAKEOFF_ALT")  # fmt: skip
+    by_name = _value(
+        h.send(mav.MAVLink_param_request_read_message(1, 1, b"MIS_TAKEOFF_ALT", -1)),
+        "MIS_TAKEOFF_ALT",
+    )
     idx = by_name.param_index
-    by_index = of_type(h.send(mav.MAVLink_param_request_read_message(1, 1, b"", idx)), "PARAM_VALUE")
+    by_index = of_type(
+        h.send(mav.MAVLink_param_request_read_message(1, 1, b"", idx)), "PARAM_VALUE"
+    )
     assert by_index[0].param_id == "MIS_TAKEOFF_ALT"
     assert by_name.param_value == pytest.approx(2.5) and by_name.param_type == REAL32
 

@@ -8,6 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sitl.mavlink import mavlink2 as mav
+from sitl.mavlink.fake_autopilot import FakeAutopilot
 from sitl.mavlink.router import MAX_LINKS, MavlinkVehicle
 from sitl.mavlink.telemetry import (
     DEFAULT_RATES_HZ,
@@ -17,20 +18,36 @@ from sitl.mavlink.telemetry import (
     SENSOR_PREARM_CHECK,
 )
 from sitl.mavlink.testing import API_PEER, GCS_PEER, Harness, of_type
-from sitl.mavlink.fake_autopilot import FakeAutopilot
 from sitl.vehicle_api import FlightMode
 
 _NAMES = {
-    1: "SYS_STATUS", 24: "GPS_RAW_INT", 30: "ATTITUDE", 31: "ATTITUDE_QUATERNION",
-    32: "LOCAL_POSITION_NED", 33: "GLOBAL_POSITION_INT", 42: "MISSION_CURRENT", 74: "VFR_HUD",
-    105: "HIGHRES_IMU", 147: "BATTERY_STATUS", 242: "HOME_POSITION", 245: "EXTENDED_SYS_STATE",
+    1: "SYS_STATUS",
+    24: "GPS_RAW_INT",
+    30: "ATTITUDE",
+    31: "ATTITUDE_QUATERNION",
+    32: "LOCAL_POSITION_NED",
+    33: "GLOBAL_POSITION_INT",
+    42: "MISSION_CURRENT",
+    74: "VFR_HUD",
+    105: "HIGHRES_IMU",
+    147: "BATTERY_STATUS",
+    242: "HOME_POSITION",
+    245: "EXTENDED_SYS_STATE",
     375: "ACTUATOR_OUTPUT_STATUS",
-}  # fmt: skip
+}
 
 
 def _snapshot(ap: FakeAutopilot):
-    return (ap.armed, ap.mode, ap.landed_state, len(ap.mission), list(ap.setpoints),
-            list(ap.manual), dict(ap.params), [c for c in ap.calls])  # fmt: skip
+    return (
+        ap.armed,
+        ap.mode,
+        ap.landed_state,
+        len(ap.mission),
+        list(ap.setpoints),
+        list(ap.manual),
+        dict(ap.params),
+        [c for c in ap.calls],
+    )
 
 
 def test_heartbeat_is_1_hz_px4_quadrotor_from_sysid_1_compid_1():
@@ -56,7 +73,9 @@ def test_instance_sysid_is_used_as_source_and_address():
     assert not of_type(h.send(h.command_long(400, 1, target=(1, 1))), "COMMAND_ACK")
 
 
-@pytest.mark.parametrize(("peer", "profile"), [(GCS_PEER, PROFILE_NORMAL), (API_PEER, PROFILE_ONBOARD)])
+@pytest.mark.parametrize(
+    ("peer", "profile"), [(GCS_PEER, PROFILE_NORMAL), (API_PEER, PROFILE_ONBOARD)]
+)
 def test_default_streams_run_at_their_documented_rates(peer, profile):
     h = Harness()
     h.run(1.0)
@@ -145,7 +164,9 @@ def test_unknown_peer_becomes_a_link_with_its_own_streams():
 def test_learned_links_are_capped():
     h = Harness()
     for i in range(MAX_LINKS + 10):
-        h.send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), peer=("gcs", ("127.0.0.1", 41000 + i)))
+        h.send(
+            mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), peer=("gcs", ("127.0.0.1", 41000 + i))
+        )
     assert len(h.vehicle.links) == MAX_LINKS
     assert GCS_PEER in h.vehicle.links and API_PEER in h.vehicle.links
 

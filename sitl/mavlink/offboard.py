@@ -217,9 +217,7 @@ class OffboardService:
             log.debug("%s dropped: %s", kind, exc)
             if t_s - self._last_warn_s >= self._warn_period_s:
                 self._last_warn_s = t_s
-                return self._text.outgoing(
-                    SEVERITY_WARNING, f"Offboard: {exc}", link
-                )
+                return self._text.outgoing(SEVERITY_WARNING, f"Offboard: {exc}", link)
             return []
         self._ap.offboard_setpoint(sp, t_s)
         return []

@@ -6,6 +6,7 @@ them to the vehicle and decodes what comes back, with the link it went to.
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Hashable
 from typing import Any
 
@@ -13,6 +14,7 @@ from sitl.mavlink import mavlink2 as mav
 from sitl.mavlink.fake_autopilot import FakeAutopilot
 from sitl.mavlink.router import MavlinkVehicle
 from sitl.mavlink.telemetry import PROFILE_NORMAL, PROFILE_ONBOARD
+from sitl.mavlink.transport import UdpPorts
 from sitl.params import ParamStore
 
 GCS_PEER: Hashable = ("gcs", ("127.0.0.1", 14550))
@@ -92,3 +94,22 @@ class Harness:
 
 def of_type(msgs: list[tuple[Any, Hashable]], kind: str) -> list[Any]:
     return [m for m, _ in msgs if m.get_type() == kind]
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_udp_ports(instance: int = 0, first_offset: int = 21_000) -> UdpPorts | None:
+    """Shifted PX4 ports that are all free right now (None if none found)."""
+    for offset in range(first_offset, 40_000, 97):
+        ports = UdpPorts(instance=instance, port_offset=offset)
+        wanted = (ports.gcs_remote, ports.gcs_local, ports.api_remote, ports.api_local)
+        if all(_port_free(p[1]) for p in wanted):
+            return ports
+    return None

@@ -78,8 +78,12 @@ class UdpTransport:
     """Non-blocking UDP for one vehicle instance; ``poll`` and ``send`` never raise on
     the errors a loopback link produces (nobody listening, buffer full)."""
 
-    def __init__(self, ports: UdpPorts | None = None) -> None:
+    def __init__(self, ports: UdpPorts | None = None, *, reuse_addr: bool = False) -> None:
+        """``reuse_addr`` sets SO_REUSEADDR. UDP has no TIME_WAIT, so a restart binds
+        fine without it; with it, Linux lets a second instance bind the same port
+        silently and steal its datagrams, so it is off unless asked for."""
         self.ports = ports if ports is not None else UdpPorts()
+        self.reuse_addr = reuse_addr
         self._socks: dict[str, socket.socket] = {}
 
     def open(self) -> UdpTransport:
@@ -91,8 +95,8 @@ class UdpTransport:
                 (SOCKET_API, self.ports.api_local),
             ):
                 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                # A restart must not fail on a port the previous run still holds.
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                if self.reuse_addr:
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 sock.setblocking(False)
                 self._socks[sid] = sock
                 try:
