@@ -60,7 +60,136 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="scenario-specific option (repeatable)",
     )
+
+    run = sub.add_parser("run", help="run the vehicle, speaking MAVLink 2 over UDP like PX4 SITL")
+    run.add_argument("--instance", type=_instance, default=0, help="instance N: sysid N+1")
+    pace = run.add_mutually_exclusive_group()
+    pace.add_argument("--speed", type=_positive_float, help="simulated seconds per wall second")
+    pace.add_argument("--realtime", action="store_true", help="×1 (the default)")
+    pace.add_argument("--afap", action="store_true", help="as fast as possible")
+    run.add_argument("--home", type=_home, help="LAT,LON,ALT (deg, deg, m AMSL)")
+    run.add_argument("--seed", type=_seed, default=0)
+    run.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
+    run.add_argument("--log", type=Path, metavar="FILE.tlog", help="write a .tlog of the links")
+    run.add_argument("--duration", type=_positive_float, help="stop after S simulated seconds")
+    run.add_argument("--port-offset", type=int, default=0, help="add to every port (tests)")
+    run.add_argument("--gcs-port", type=_port, help="ground-station port (default 14550)")
+    run.add_argument("--api-port", type=_port, help="API port base (default 14540, +N)")
+    run.add_argument("--listen-port", type=_port, help="own GCS-link port base (default 18570, +N)")
+    run.add_argument(
+        "--api-listen-port", type=_port, help="own API-link port base (default 14580, +N)"
+    )
+    run.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser
+
+
+def _instance(text: str) -> int:
+    value = _seed(text)
+    if value > 253:
+        raise argparse.ArgumentTypeError(f"instance must be 0..253, got {value}")
+    return value
+
+
+def _port(text: str) -> int:
+    value = _seed(text)
+    if not 1 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be 1..65535, got {value}")
+    return value
+
+
+def _home(text: str):
+    from sitl.vehicle_api import GeoPoint
+
+    parts = text.split(",")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and -500 <= alt <= 9000):
+        raise argparse.ArgumentTypeError(f"home {text!r} is out of range")
+    return GeoPoint(lat, lon, alt)
+
+
+def _parse_params(items: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise CliError(f"--param expects NAME=VALUE, got {item!r}")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise CliError(f"--param {name}: {value!r} is not a number") from None
+    return out
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    import logging
+    import signal
+    import threading
+
+    from sitl.clock import Pacer
+    from sitl.mavlink.tlog import TlogWriter
+    from sitl.mavlink.transport import UdpPorts, UdpTransport
+    from sitl.runner import VehicleRunner
+    from sitl.vehicle import DEFAULT_HOME, SitlVehicle, VehicleConfig
+
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.WARNING,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
+    speed = None if args.afap else (args.speed if args.speed is not None else 1.0)
+    cfg = VehicleConfig(
+        instance=args.instance,
+        home=args.home or DEFAULT_HOME,
+        seed=args.seed,
+        params=_parse_params(args.param),
+    )
+    ports_kw: dict[str, int] = {"instance": args.instance, "port_offset": args.port_offset}
+    for flag, key in (
+        ("gcs_port", "gcs_remote_port"),
+        ("api_port", "api_remote_base"),
+        ("listen_port", "gcs_local_base"),
+        ("api_listen_port", "api_local_base"),
+    ):
+        if getattr(args, flag) is not None:
+            ports_kw[key] = getattr(args, flag)
+    ports = UdpPorts(**ports_kw)  # type: ignore[arg-type]
+    vehicle = SitlVehicle(cfg)
+    transport = UdpTransport(ports)
+    try:
+        transport.open()
+    except OSError as exc:
+        raise CliError(str(exc.strerror or exc)) from None
+    tlog = None
+    if args.log is not None:
+        try:
+            tlog = TlogWriter(args.log)
+        except OSError as exc:
+            transport.close()
+            raise CliError(f"cannot open log {args.log}: {exc.strerror or exc}") from None
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    pace = "as fast as possible" if speed is None else f"x{speed:g}"
+    print(
+        f"sitl: instance {args.instance} (sysid {cfg.sysid}) {pace}; "
+        f"GCS link {ports.gcs_local[1]} -> {ports.gcs_remote[1]}, "
+        f"API link {ports.api_local[1]} -> {ports.api_remote[1]}",
+        flush=True,
+    )
+    runner = VehicleRunner(vehicle, transport, Pacer(speed), tlog)
+    try:
+        runner.run(duration_s=args.duration, stop=stop)
+    finally:
+        transport.close()
+        if tlog is not None:
+            tlog.close()
+    return 0
 
 
 def _parse_options(items: list[str]) -> dict[str, str]:
@@ -136,6 +265,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
         if args.command == "scenario":
             return _cmd_scenario(args)
+        if args.command == "run":
+            return _cmd_run(args)
         raise CliError(f"unknown command {args.command!r}")
     except CliError as exc:
         print(f"sitl: error: {exc}", file=sys.stderr)

@@ -1,0 +1,73 @@
+"""``sitl run``: the vehicle on UDP, paced against wall time.
+
+The loop alternates between waiting for the next tick's wall deadline while
+serving incoming datagrams, and one lockstep control tick followed by the
+telemetry that fell due. Datagrams are applied at tick boundaries, on the
+simulation clock.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Hashable
+
+from sitl.clock import Pacer
+from sitl.mavlink.tlog import LINK_RX, LINK_TX, TlogWriter
+from sitl.mavlink.transport import UdpTransport
+from sitl.vehicle import SitlVehicle
+
+log = logging.getLogger(__name__)
+
+
+class VehicleRunner:
+    def __init__(
+        self,
+        vehicle: SitlVehicle,
+        transport: UdpTransport,
+        pacer: Pacer,
+        tlog: TlogWriter | None = None,
+    ) -> None:
+        self.vehicle = vehicle
+        self.transport = transport
+        self.pacer = pacer
+        self.tlog = tlog
+        self.ticks = 0
+        self.datagrams_in = 0
+
+    def _send(self, frames: list[tuple[bytes, Hashable]]) -> None:
+        t_s = self.vehicle.t_s
+        for data, peer in frames:
+            sid, addr = peer  # type: ignore[misc]
+            self.transport.send(data, sid, addr)
+            if self.tlog is not None:
+                self.tlog.write(data, t_s, LINK_TX)
+
+    def _serve(self, timeout_s: float) -> None:
+        for data, addr, sid in self.transport.poll(timeout_s):
+            self.datagrams_in += 1
+            if self.tlog is not None:
+                self.tlog.write(data, self.vehicle.t_s, LINK_RX)
+            self._send(self.vehicle.receive(data, (sid, addr)))
+
+    def run(
+        self,
+        duration_s: float | None = None,
+        stop: threading.Event | None = None,
+        wall: Callable[[], float] = time.monotonic,
+    ) -> None:
+        v = self.vehicle
+        for peer, profile in self.transport.default_links():
+            v.mavlink.add_link(peer, profile, v.t_s)
+        t_end = None if duration_s is None else v.t_s + duration_s
+        self.pacer.start(v.t_s)
+        while (stop is None or not stop.is_set()) and (t_end is None or v.t_s < t_end):
+            wait = self.pacer.wait_s(v.t_s)
+            deadline = wall() + wait
+            self._serve(wait)
+            while (remaining := deadline - wall()) > 0:
+                self._serve(remaining)
+            v.step()
+            self.ticks += 1
+            self._send(v.outgoing())
