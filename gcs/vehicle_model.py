@@ -1,0 +1,354 @@
+"""The vehicle as the ground station knows it, built from telemetry alone.
+
+Pure: ``handle(msg, t_s)`` folds one decoded message in and ``tick(t_s)``
+ages the connection; no sockets, no viser. Times are the GCS clock (s).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+HEARTBEAT_TIMEOUT_S = 3.0
+STATUSTEXT_KEEP = 200
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+PARAM_TYPE_INT32 = 6
+PARAM_TYPE_REAL32 = 9
+_UINT16_MAX = 65535
+
+# PX4 custom modes: (main, sub) → name, and the reverse (px4_custom_mode.h).
+PX4_MODES: dict[tuple[int, int], str] = {
+    (1, 0): "MANUAL",
+    (2, 0): "ALTCTL",
+    (3, 0): "POSCTL",
+    (4, 1): "AUTO.READY",
+    (4, 2): "AUTO.TAKEOFF",
+    (4, 3): "AUTO.LOITER",
+    (4, 4): "AUTO.MISSION",
+    (4, 5): "AUTO.RTL",
+    (4, 6): "AUTO.LAND",
+    (4, 8): "AUTO.FOLLOW_TARGET",
+    (5, 0): "ACRO",
+    (6, 0): "OFFBOARD",
+    (7, 0): "STABILIZED",
+    (8, 0): "RATTITUDE",
+}
+PX4_MODE_BY_NAME: dict[str, tuple[int, int]] = {v: k for k, v in PX4_MODES.items()}
+# Modes a pilot may select from the mode list (the vehicle enters the rest itself).
+SELECTABLE_MODES = (
+    "MANUAL", "STABILIZED", "ACRO", "ALTCTL", "POSCTL", "OFFBOARD",
+    "AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND", "AUTO.TAKEOFF",
+)  # fmt: skip
+
+LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
+GPS_FIX = {0: "NO_GPS", 1: "NO_FIX", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK_FLOAT", 6: "RTK_FIXED"}
+SEVERITY = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
+SEVERITY_WARNING = 4
+
+
+def decode_px4_mode(custom_mode: int) -> str:
+    main = (custom_mode >> 16) & 0xFF
+    sub = (custom_mode >> 24) & 0xFF
+    if main != 4:
+        sub = 0  # PX4 leaves sub undefined outside AUTO
+    return PX4_MODES.get((main, sub), f"UNKNOWN({main}.{sub})")
+
+
+def encode_px4_mode(name: str) -> tuple[int, int]:
+    try:
+        return PX4_MODE_BY_NAME[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown PX4 mode {name!r}; choose one of {', '.join(PX4_MODE_BY_NAME)}"
+        ) from None
+
+
+def param_from_wire(param_type: int, wire_value: float) -> float | int:
+    """PX4 sends integers bytewise: the int's bits travel in the float field."""
+    if param_type == PARAM_TYPE_INT32:
+        return struct.unpack("<i", struct.pack("<f", wire_value))[0]
+    return float(wire_value)
+
+
+def param_to_wire(param_type: int, value: float | int) -> float:
+    if param_type == PARAM_TYPE_INT32:
+        if not float(value).is_integer():
+            raise ValueError(f"INT32 parameter needs an integer value, got {value}")
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def _f32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+class TimeSeries:
+    """Fixed-capacity ring buffer of (t, values) kept for a time window."""
+
+    def __init__(self, n_values: int, window_s: float = 60.0, capacity: int = 6000) -> None:
+        self.window_s = window_s
+        self._t: deque[float] = deque(maxlen=capacity)
+        self._v: deque[tuple[float, ...]] = deque(maxlen=capacity)
+        self.n_values = n_values
+
+    def append(self, t_s: float, values: tuple[float, ...]) -> None:
+        if len(values) != self.n_values:
+            raise ValueError(f"expected {self.n_values} values, got {len(values)}")
+        self._t.append(t_s)
+        self._v.append(values)
+        while self._t and self._t[0] < t_s - self.window_s:
+            self._t.popleft()
+            self._v.popleft()
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def arrays(self, last_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(t, values[n, k]) for the last ``last_s`` seconds (all kept data if None)."""
+        t = np.fromiter(self._t, float, len(self._t))
+        v = np.array(self._v, dtype=float).reshape(len(t), self.n_values)
+        if last_s is not None and len(t):
+            keep = t >= t[-1] - last_s
+            t, v = t[keep], v[keep]
+        return t, v
+
+
+@dataclass
+class StatusText:
+    t_s: float
+    severity: int
+    text: str
+
+    @property
+    def severity_name(self) -> str:
+        return SEVERITY[self.severity] if 0 <= self.severity < len(SEVERITY) else "?"
+
+
+@dataclass
+class ParamEntry:
+    name: str
+    value: float | int
+    param_type: int
+    index: int
+    t_s: float
+
+
+@dataclass
+class VehicleModel:
+    """Everything known about one vehicle. ``sysid=None`` locks onto the first autopilot."""
+
+    link_description: str = "link"
+    sysid: int | None = None
+    plot_window_s: float = 60.0
+    heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S
+
+    connected: bool = False
+    ever_connected: bool = False
+    last_heartbeat_s: float = -math.inf
+    autopilot: int = 0
+    vehicle_type: int = 0
+    armed: bool = False
+    mode: str = "UNKNOWN"
+    custom_mode: int = 0
+    system_status: int = 0
+    landed_state: str = "UNDEFINED"
+    battery_v: float = math.nan
+    battery_pct: float = math.nan
+    gps_fix: str = "NO_GPS"
+    gps_sats: int = 0
+    pos_ned_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    vel_ned_m_s: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_amsl_m: float = math.nan
+    rel_alt_m: float = math.nan
+    q_wxyz: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    rate_frd_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    motor_cmd_01: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    home_lat_deg: float = math.nan
+    home_lon_deg: float = math.nan
+    home_alt_amsl_m: float = math.nan
+    home_ned_m: np.ndarray | None = None
+    mission_seq: int = -1
+    mission_total: int = 0
+    mission_state: int = 0
+    mission_reached_seq: int = -1
+    armed_since_s: float | None = None
+    flight_time_s: float = 0.0
+    # What the GCS is currently asking for (filled by the command sources).
+    setpoint_pos_ned_m: np.ndarray | None = None
+    setpoint_rate_frd_rad_s: np.ndarray | None = None
+    active_source: str = "none"
+
+    statustexts: deque[StatusText] = field(default_factory=lambda: deque(maxlen=STATUSTEXT_KEEP))
+    params: dict[str, ParamEntry] = field(default_factory=dict)
+    param_count: int = 0
+    msg_counts: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        w = self.plot_window_s
+        self.series_rates = TimeSeries(6, w)  # p q r measured, p q r setpoint
+        self.series_attitude = TimeSeries(3, w)  # roll pitch yaw (rad)
+        self.series_position = TimeSeries(6, w)  # n e d measured, n e d reference
+        self.series_motors = TimeSeries(4, w)
+        self.series_battery = TimeSeries(2, w)  # V, %
+
+    # -- state -----------------------------------------------------------------------
+
+    @property
+    def connection_text(self) -> str:
+        if self.connected:
+            return f"connected to system {self.sysid}"
+        if self.ever_connected:
+            return f"vehicle {self.sysid} lost (no heartbeat for {self.heartbeat_timeout_s:.0f} s)"
+        return f"waiting for vehicle on {self.link_description}"
+
+    def tick(self, t_s: float) -> None:
+        if self.connected and t_s - self.last_heartbeat_s > self.heartbeat_timeout_s:
+            self.connected = False
+        if self.armed_since_s is not None:
+            self.flight_time_s = t_s - self.armed_since_s
+
+    def new_statustexts(self, since_s: float) -> list[StatusText]:
+        return [s for s in self.statustexts if s.t_s > since_s]
+
+    # -- messages --------------------------------------------------------------------
+
+    def handle(self, msg: Any, t_s: float) -> None:
+        kind = msg.get_type()
+        src = msg.get_srcSystem()
+        if kind == "HEARTBEAT":
+            if msg.type == MAV_TYPE_GCS or msg.autopilot == MAV_AUTOPILOT_INVALID:
+                return
+            if self.sysid is None and msg.get_srcComponent() == 1:
+                self.sysid = src
+        if self.sysid is None or src != self.sysid:
+            return
+        self.msg_counts[kind] = self.msg_counts.get(kind, 0) + 1
+        handler = getattr(self, "_on_" + kind.lower(), None)
+        if handler is not None:
+            handler(msg, t_s)
+
+    def _on_heartbeat(self, m: Any, t_s: float) -> None:
+        if m.get_srcComponent() != 1:
+            return
+        self.connected = True
+        self.ever_connected = True
+        self.last_heartbeat_s = t_s
+        self.autopilot = m.autopilot
+        self.vehicle_type = m.type
+        self.system_status = m.system_status
+        armed = bool(m.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        if armed and not self.armed:
+            self.armed_since_s = t_s
+            self.flight_time_s = 0.0
+        elif not armed:
+            self.armed_since_s = None
+        self.armed = armed
+        if m.base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self.custom_mode = m.custom_mode
+            self.mode = decode_px4_mode(m.custom_mode)
+
+    def _on_sys_status(self, m: Any, t_s: float) -> None:
+        if m.voltage_battery != _UINT16_MAX and math.isnan(self.battery_v):
+            self.battery_v = m.voltage_battery / 1000.0
+        if m.battery_remaining >= 0 and math.isnan(self.battery_pct):
+            self.battery_pct = float(m.battery_remaining)
+
+    def _on_battery_status(self, m: Any, t_s: float) -> None:
+        cells = []
+        for v in m.voltages:
+            if v == _UINT16_MAX:
+                break
+            cells.append(v)
+        if cells:
+            self.battery_v = sum(cells) / 1000.0
+        self.battery_pct = float(m.battery_remaining) if m.battery_remaining >= 0 else math.nan
+        self.series_battery.append(t_s, (self.battery_v, self.battery_pct))
+
+    def _on_gps_raw_int(self, m: Any, t_s: float) -> None:
+        self.gps_fix = GPS_FIX.get(m.fix_type, str(m.fix_type))
+        self.gps_sats = m.satellites_visible if m.satellites_visible != 255 else 0
+
+    def _on_extended_sys_state(self, m: Any, t_s: float) -> None:
+        if m.landed_state != 0:  # UNDEFINED keeps the previous value, as MAVSDK
+            self.landed_state = LANDED_STATES.get(m.landed_state, str(m.landed_state))
+
+    def _on_local_position_ned(self, m: Any, t_s: float) -> None:
+        self.pos_ned_m = np.array([m.x, m.y, m.z])
+        self.vel_ned_m_s = np.array([m.vx, m.vy, m.vz])
+        ref = self.setpoint_pos_ned_m
+        r = ref if ref is not None else np.full(3, np.nan)
+        self.series_position.append(t_s, (m.x, m.y, m.z, float(r[0]), float(r[1]), float(r[2])))
+
+    def _on_global_position_int(self, m: Any, t_s: float) -> None:
+        self.lat_deg = m.lat / 1e7
+        self.lon_deg = m.lon / 1e7
+        self.alt_amsl_m = m.alt / 1000.0
+        self.rel_alt_m = m.relative_alt / 1000.0
+
+    def _on_attitude_quaternion(self, m: Any, t_s: float) -> None:
+        self.q_wxyz = np.array([m.q1, m.q2, m.q3, m.q4])
+        self.rate_frd_rad_s = np.array([m.rollspeed, m.pitchspeed, m.yawspeed])
+        sp = self.setpoint_rate_frd_rad_s
+        s = sp if sp is not None else np.full(3, np.nan)
+        self.series_rates.append(
+            t_s, (m.rollspeed, m.pitchspeed, m.yawspeed, float(s[0]), float(s[1]), float(s[2]))
+        )
+
+    def _on_attitude(self, m: Any, t_s: float) -> None:
+        self.series_attitude.append(t_s, (m.roll, m.pitch, m.yaw))
+
+    def _on_actuator_output_status(self, m: Any, t_s: float) -> None:
+        n = max(1, min(int(m.active), len(m.actuator)))
+        self.motor_cmd_01 = np.array(m.actuator[:n], dtype=float)
+        if n >= 4:
+            self.series_motors.append(t_s, tuple(float(x) for x in m.actuator[:4]))
+
+    def _on_home_position(self, m: Any, t_s: float) -> None:
+        self.home_lat_deg = m.latitude / 1e7
+        self.home_lon_deg = m.longitude / 1e7
+        self.home_alt_amsl_m = m.altitude / 1000.0
+        self.home_ned_m = np.array([m.x, m.y, m.z])
+
+    def _on_mission_current(self, m: Any, t_s: float) -> None:
+        self.mission_seq = m.seq
+        self.mission_total = getattr(m, "total", 0) or 0
+        self.mission_state = getattr(m, "mission_state", 0) or 0
+
+    def _on_mission_item_reached(self, m: Any, t_s: float) -> None:
+        self.mission_reached_seq = m.seq
+
+    def _on_statustext(self, m: Any, t_s: float) -> None:
+        text = m.text if isinstance(m.text, str) else bytes(m.text).decode("utf-8", "replace")
+        self.statustexts.append(StatusText(t_s, int(m.severity), text.rstrip("\x00")))
+
+    def _on_param_value(self, m: Any, t_s: float) -> None:
+        name = m.param_id if isinstance(m.param_id, str) else bytes(m.param_id).decode()
+        name = name.rstrip("\x00")
+        value = param_from_wire(m.param_type, m.param_value)
+        self.params[name] = ParamEntry(name, value, m.param_type, m.param_index, t_s)
+        self.param_count = m.param_count
+
+    @property
+    def has_home(self) -> bool:
+        return not math.isnan(self.home_lat_deg)
+
+    @property
+    def in_air(self) -> bool:
+        return self.landed_state in ("IN_AIR", "TAKEOFF", "LANDING")
+
+
+def same_param_value(param_type: int, a: float | int, b: float | int) -> bool:
+    """Whether two values are equal as the vehicle stores them (REAL32 or INT32)."""
+    if param_type == PARAM_TYPE_INT32:
+        return int(a) == int(b)
+    return _f32(float(a)) == _f32(float(b))
