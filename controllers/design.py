@@ -21,6 +21,8 @@ discrete closed-loop step response.
 
 from __future__ import annotations
 
+import functools
+
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -378,6 +380,9 @@ def _gains_from(designs: list[RateDesign], u_max: tuple[float, float, float]) ->
     )
 
 
+# A design is a pure function of a frozen airframe: many stacks (scenarios, sweeps)
+# pay for it once.
+@functools.lru_cache(maxsize=32)
 def default_rate_gains(airframe: Airframe, ts_s: float = 0.004) -> RateGains:
     """IVA-PI gains meeting T_s5% ≤ 1 s, P.O. ≤ 2 % on the linear model, with motor lag."""
     designs = [design_rate_controller_meeting_spec(airframe, ts_s=ts_s, axis=a) for a in range(3)]
@@ -390,6 +395,7 @@ def default_rate_gains(airframe: Airframe, ts_s: float = 0.004) -> RateGains:
     return _gains_from(designs, u_max)
 
 
+@functools.lru_cache(maxsize=32)
 def default_pid_gains(airframe: Airframe, ts_s: float = 0.004) -> RateGains:
     """Classical-PID gains (PPM units) on the hover tangent, same spec and saturation.
 

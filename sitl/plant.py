@@ -576,6 +576,10 @@ class Plant:
 
     def battery_voltage_v(self, state: np.ndarray) -> float:
         """Terminal voltage under the load of the rotor speeds in ``state``."""
+        fixed = self.battery.fixed_voltage_v
+        if fixed is not None:
+            # Hot path: the estimator asks every control tick.
+            return fixed
         return self._thrust_and_power(state)[1]
 
     def battery_current_a(self, state: np.ndarray) -> float:

@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from controllers.airframe import DEFAULT_AIRFRAME
+from controllers.design import default_rate_gains
+from controllers.rate import IvaRateController
 from controllers.setpoints import VehicleEstimate
 from sitl.plant import I_POS, I_RATE, I_VEL, BatteryConfig, Plant
 from sitl.scenarios.base import (
@@ -65,8 +67,25 @@ def _n_ticks(duration_s: float, rates: Rates) -> int:
     return round(duration_s * 1e6) // rates.control_period_us
 
 
+class HoverRateLoop:
+    """Paper 000's operator interface at trim: thrust r0 = weight, rate references zero.
+
+    The IVA-PI rate loop runs every tick, so this scenario measures the cost of
+    the 250 Hz controller as well as the 1 kHz plant.
+    """
+
+    def __init__(self) -> None:
+        af = DEFAULT_AIRFRAME
+        self.controller = IvaRateController(af, default_rate_gains(af))
+        self.r0 = af.weight_n / af.max_thrust_n()
+        self.zero = (0.0, 0.0, 0.0)
+
+    def __call__(self, t_s: float, est: VehicleEstimate) -> np.ndarray:
+        return self.controller.update(self.r0, self.zero, est.rate_frd_rad_s, est.battery_v)
+
+
 def run_hover(cfg: ScenarioConfig) -> ScenarioResult:
-    """Trim thrust at 12 V, no noise, no disturbance: the exact equilibrium."""
+    """Trim thrust through the IVA-PI rate loop at 12 V, no noise, no disturbance."""
     plant = _plant_fixed_12v(ground=True)
     u_hover = DEFAULT_AIRFRAME.hover_command_unit()
     w_hover = u_hover - DEFAULT_AIRFRAME.theta_c_unit
@@ -74,7 +93,7 @@ def run_hover(cfg: ScenarioConfig) -> ScenarioResult:
     start_seq = (0.0, 0.0, -START_ALT_M)
     state0 = plant.initial_state(pos_ned_m=start_seq, motor_w_unit=[w_hover] * 4)
     rates = Rates()
-    sim = Simulation(plant, ConstantCommand(np.full(4, u_hover)), state0, rates=rates)
+    sim = Simulation(plant, HoverRateLoop(), state0, rates=rates)
     rec = Recorder(_n_ticks(cfg.duration_s, rates))
     sim.run_for(cfg.duration_s, rec)
     dev = np.linalg.norm(rec.state[: rec.n, I_POS] - start, axis=1)
@@ -186,7 +205,7 @@ def _plot_basic(result: ScenarioResult, out_dir: Path) -> list[Path]:
 register(
     Scenario(
         "hover",
-        "trim thrust at 12 V from 10 m, no noise, no disturbance",
+        "trim thrust through the IVA-PI rate loop at 12 V from 10 m, no noise",
         10.0,
         run_hover,
         _plot_basic,
