@@ -22,7 +22,6 @@ discrete closed-loop step response.
 from __future__ import annotations
 
 import functools
-
 import math
 from dataclasses import dataclass
 from typing import Literal
