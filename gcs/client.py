@@ -172,14 +172,14 @@ class GcsClient:
         if self._sticks_on:
             self.sticks.tick(t)
             if t >= self._next_stick_s:
-                self._next_stick_s = t + 1.0 / MANUAL_CONTROL_RATE_HZ
+                self._next_stick_s = _next_tick(self._next_stick_s, t, MANUAL_CONTROL_RATE_HZ)
                 self.link.send(self.sticks.message(self._target(), self._boot_ms(t)))
                 if self.sticks.style is StickStyle.RATES:
                     self.model.setpoint_rate_frd_rad_s = np.array(
                         self.sticks.body_rates_frd_rad_s()
                     )
         if self.trajectory is not None and t >= self._next_traj_s:
-            self._next_traj_s = t + 1.0 / TRAJECTORY_RATE_HZ
+            self._next_traj_s = _next_tick(self._next_traj_s, t, TRAJECTORY_RATE_HZ)
             tr = self.trajectory
             ts = tr.elapsed_s(t)
             self.link.send(tr.trajectory.setpoint_message(ts, self._target(), self._boot_ms(t)))
@@ -322,6 +322,12 @@ class GcsClient:
     def last_outcomes(self) -> list[tuple[str, Outcome]]:
         with self.lock:
             return [(r.label, r.outcome) for r in self.requests]
+
+
+def _next_tick(prev_s: float, now_s: float, rate_hz: float) -> float:
+    """Keep the average rate even when the loop is coarser than the period."""
+    nxt = prev_s + 1.0 / rate_hz
+    return nxt if nxt > now_s - 1.0 / rate_hz else now_s + 1.0 / rate_hz
 
 
 def _concat(a: Trajectory, b: Trajectory) -> Trajectory:
