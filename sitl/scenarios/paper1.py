@@ -1,0 +1,443 @@
+"""Paper 000 (Zubowicz et al.) experiments on the nonlinear plant with the motor lag.
+
+* ``paper1-rate-step``: a step of ``step_rad_s`` (default 0.5 rad/s) in one body rate
+  (ω_x, ω_y, ω_z FRD = the paper's r1..r3) at a time, from hover, thrust r0 held at the
+  hover fraction, for each rate controller at a fixed 12 V and 11 V. Overshoot and
+  5 % settling time (``controllers.design.step_metrics``) per controller, voltage, axis.
+* ``paper1-table2``: the paper's Table 2: ℓ1/ℓ2 of the rate errors e1..e3 and ℓ1/ℓ2/ℓ∞
+  of the PPM commands u1..u4 over a deterministic sequence of rate doublets
+  (``REFERENCE_SEQUENCE``), for the proposed controller at 12 V (Scen 1) and 11 V
+  (Scen 2) and the classical PID at 12 V. Norm definitions: ``signal_norms``.
+
+Everything is open loop above the rate loop (no attitude or altitude hold), as in the
+paper's rate-control experiments, so the vehicle drifts in altitude; it flies in free
+space (no ground) to keep the rate dynamics unobstructed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controllers.airframe import DEFAULT_AIRFRAME, Airframe
+from controllers.design import default_rate_gains, paper_design, step_metrics
+from controllers.rate import RateGains
+from controllers.setpoints import RateSetpoint, VehicleEstimate
+from controllers.stack import FlightStack, RateLaw, StackConfig
+from sitl.plant import I_RATE, BatteryConfig, Plant
+from sitl.scenarios.base import (
+    Scenario,
+    ScenarioConfig,
+    ScenarioError,
+    ScenarioResult,
+    final_state_dict,
+    register,
+)
+from sitl.scenarios.plotting import plot_series
+from sitl.sim import Rates, Recorder, Simulation
+
+AXES = ("roll", "pitch", "yaw")
+VOLTAGES_V: dict[str, float] = {"12V": 12.0, "11V": 11.0}
+CONTROLLERS = ("iva-pi", "pid", "paper-gains")
+DEFAULT_STEP_RAD_S = 0.5
+STEP_AT_S = 0.5
+START_POS_NED_M = (0.0, 0.0, -50.0)
+# Paper 000 §5.1 specification the proposed controller is designed to.
+SPEC_OVERSHOOT_PCT = 2.0
+SPEC_SETTLING_S = 1.0
+
+
+def paper_rate_gains(airframe: Airframe, ts_s: float = 0.004) -> RateGains:
+    """IVA-PI with the paper's ζ = 1, Ω = 3 rad/s, b = 1 design, default output limits."""
+    designs = [paper_design(airframe, axis, ts_s) for axis in range(3)]
+    limits = default_rate_gains(airframe, ts_s).u_max
+    return RateGains(
+        kp=(designs[0].kp, designs[1].kp, designs[2].kp),
+        ki=(designs[0].ki, designs[1].ki, designs[2].ki),
+        u_max=limits,
+        setpoint_weight=(1.0, 1.0, 1.0),
+        ts_s=ts_s,
+    )
+
+
+def make_rate_stack(airframe: Airframe, controller: str) -> FlightStack:
+    if controller == "iva-pi":
+        return FlightStack(airframe, StackConfig(rate_law=RateLaw.IVA_PI))
+    if controller == "pid":
+        return FlightStack(airframe, StackConfig(rate_law=RateLaw.PID))
+    if controller == "paper-gains":
+        return FlightStack(
+            airframe,
+            StackConfig(rate_law=RateLaw.IVA_PI),
+            rate_gains=paper_rate_gains(airframe),
+        )
+    raise ScenarioError(f"unknown rate controller {controller!r}; choose from {CONTROLLERS}")
+
+
+def hover_thrust_01(airframe: Airframe) -> float:
+    """r0 that holds the weight at nominal voltage (the paper's operating point P_op)."""
+    return airframe.weight_n / airframe.max_thrust_n()
+
+
+class RateReference:
+    """Piecewise-constant body-rate reference: (t_start_s, t_end_s, rate_frd_rad_s)."""
+
+    def __init__(self, pieces: list[tuple[float, float, tuple[float, float, float]]]) -> None:
+        self.pieces = [(a, b, np.asarray(r, dtype=float)) for a, b, r in pieces]
+        self._zero = np.zeros(3)
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        for a, b, r in self.pieces:
+            if a <= t_s < b:
+                return r
+        return self._zero
+
+    def sample(self, t_s: np.ndarray) -> np.ndarray:
+        return np.array([self(float(t)) for t in t_s])
+
+
+@dataclass
+class RateFlight:
+    t_s: np.ndarray
+    rate_frd_rad_s: np.ndarray
+    rate_ref_frd_rad_s: np.ndarray
+    cmd_unit: np.ndarray
+    final_state: np.ndarray
+
+
+def fly_rates(
+    airframe: Airframe, controller: str, voltage_v: float, ref: RateReference, duration_s: float
+) -> RateFlight:
+    """Fly a rate reference from hover at a fixed battery voltage, r0 = hover fraction."""
+    plant = Plant(airframe, BatteryConfig(fixed_voltage_v=voltage_v), ground_down_m=None)
+    stack = make_rate_stack(airframe, controller)
+    r0 = hover_thrust_01(airframe)
+
+    def law(t_s: float, est: VehicleEstimate) -> np.ndarray:
+        return stack.update(est, RateSetpoint(r0, ref(t_s)))
+
+    rates = Rates()
+    sim = Simulation(plant, law, plant.hover_state(START_POS_NED_M), rates=rates)
+    rec = Recorder(round(duration_s * 1e6) // rates.control_period_us)
+    sim.run_for(duration_s, rec)
+    r = rec.trimmed()
+    return RateFlight(r.t_s, r.state[:, I_RATE], ref.sample(r.t_s), r.cmd_unit, sim.state)
+
+
+def _option_float(cfg: ScenarioConfig, key: str, default: float, lo: float, hi: float) -> float:
+    raw = cfg.options.get(key)
+    if raw is None:
+        return default
+    try:
+        value = float(raw)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"option {key}={raw!r} is not a number") from None
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise ScenarioError(f"option {key}={value} must lie in [{lo}, {hi}]")
+    return value
+
+
+def _option_controllers(cfg: ScenarioConfig) -> tuple[str, ...]:
+    raw = cfg.options.get("controllers")
+    if raw is None:
+        return CONTROLLERS
+    names = tuple(s.strip() for s in str(raw).split(",") if s.strip())
+    bad = [n for n in names if n not in CONTROLLERS]
+    if bad or not names:
+        raise ScenarioError(f"option controllers={raw!r}: choose a comma list from {CONTROLLERS}")
+    return names
+
+
+# ================================ paper1-rate-step ===================================
+
+
+def run_rate_step(cfg: ScenarioConfig) -> ScenarioResult:
+    af = DEFAULT_AIRFRAME
+    step = _option_float(cfg, "step_rad_s", DEFAULT_STEP_RAD_S, 0.01, 5.0)
+    controllers = _option_controllers(cfg)
+    if cfg.duration_s <= STEP_AT_S + 0.1:
+        raise ScenarioError(f"duration must exceed {STEP_AT_S + 0.1} s (the step is at 0.5 s)")
+    metrics: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
+    series: dict[str, np.ndarray] = {}
+    final = np.zeros(18)
+    for ctrl in controllers:
+        metrics[ctrl] = {}
+        for vname, volts in VOLTAGES_V.items():
+            metrics[ctrl][vname] = {}
+            for axis, aname in enumerate(AXES):
+                rate = [0.0, 0.0, 0.0]
+                rate[axis] = step
+                ref = RateReference([(STEP_AT_S, math.inf, (rate[0], rate[1], rate[2]))])
+                fl = fly_rates(af, ctrl, volts, ref, cfg.duration_s)
+                after = fl.t_s >= STEP_AT_S
+                t_rel = fl.t_s[after] - STEP_AT_S
+                y = fl.rate_frd_rad_s[after, axis]
+                sm = step_metrics(t_rel, y, final_value=step)
+                others = [i for i in range(3) if i != axis]
+                metrics[ctrl][vname][aname] = {
+                    "overshoot_pct": sm.overshoot_pct,
+                    "settling_time_s": sm.settling_5pct_s,
+                    "final_error_pct": float(abs(y[-1] - step) / step * 100.0),
+                    "peak_cross_axis_rad_s": float(np.abs(fl.rate_frd_rad_s[:, others]).max()),
+                }
+                series[f"{ctrl}/{vname}/{aname}"] = fl.rate_frd_rad_s[:, axis]
+                series["t_s"] = fl.t_s
+                final = fl.final_state
+    spec: dict[str, bool] = {}
+    for ctrl in controllers:
+        spec[ctrl] = all(
+            m["overshoot_pct"] <= SPEC_OVERSHOOT_PCT and m["settling_time_s"] <= SPEC_SETTLING_S
+            for per_v in metrics[ctrl].values()
+            for m in per_v.values()
+        )
+    result_metrics: dict[str, object] = dict(metrics)
+    result_metrics["step_rad_s"] = step
+    result_metrics["meets_spec_2pct_1s"] = spec
+    return ScenarioResult(
+        scenario="paper1-rate-step",
+        duration_s=cfg.duration_s,
+        final_state=final_state_dict(final),
+        metrics=result_metrics,
+        series=series,
+        tables={"rate-step": rate_step_table(metrics)},
+    )
+
+
+def rate_step_table(metrics: dict[str, dict[str, dict[str, dict[str, float]]]]) -> str:
+    lines = [
+        "| controller | battery | " + " | ".join(f"{a} P.O. / T_s5%" for a in AXES) + " |",
+        "|---|---|" + "---|" * len(AXES),
+    ]
+    for ctrl, per_v in metrics.items():
+        for vname, per_axis in per_v.items():
+            cells = [
+                f"{per_axis[a]['overshoot_pct']:.2f} % / {per_axis[a]['settling_time_s']:.3f} s"
+                for a in AXES
+            ]
+            lines.append(f"| {ctrl} | {vname} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def plot_rate_step(result: ScenarioResult, out_dir: Path) -> list[Path]:
+    s = result.series
+    t = s["t_s"]
+    step = float(result.metrics["step_rad_s"])
+    ctrls = [c for c in CONTROLLERS if f"{c}/12V/roll" in s]
+    ref = np.where(t >= STEP_AT_S, step, 0.0)
+    paths = []
+    for vname in VOLTAGES_V:
+        panels = []
+        for aname in AXES:
+            lines = {c: s[f"{c}/{vname}/{aname}"] for c in ctrls}
+            lines["ref"] = ref
+            panels.append((f"{aname} rate [rad/s]", lines))
+        paths.append(
+            plot_series(
+                out_dir,
+                f"paper1-rate-step-{vname}.png",
+                t,
+                panels,
+                title=f"paper 000 rate steps at {vname}",
+            )
+        )
+    return paths
+
+
+# ================================= paper1-table2 =====================================
+
+DOUBLET_RAD_S = 0.5
+# (start, end, rate FRD): a doublet per axis (+ then −, so the attitude returns), then
+# all three together; single axes while the others are held at zero (paper Fig. 7-9).
+REFERENCE_SEQUENCE: list[tuple[float, float, tuple[float, float, float]]] = [
+    (1.0, 2.0, (DOUBLET_RAD_S, 0.0, 0.0)),
+    (2.0, 3.0, (-DOUBLET_RAD_S, 0.0, 0.0)),
+    (5.0, 6.0, (0.0, DOUBLET_RAD_S, 0.0)),
+    (6.0, 7.0, (0.0, -DOUBLET_RAD_S, 0.0)),
+    (9.0, 10.0, (0.0, 0.0, DOUBLET_RAD_S)),
+    (10.0, 11.0, (0.0, 0.0, -DOUBLET_RAD_S)),
+    (13.0, 14.0, (DOUBLET_RAD_S, DOUBLET_RAD_S, DOUBLET_RAD_S)),
+    (14.0, 15.0, (-DOUBLET_RAD_S, -DOUBLET_RAD_S, -DOUBLET_RAD_S)),
+]
+TABLE2_CASES: dict[str, tuple[str, float]] = {
+    "Scen 1": ("iva-pi", 12.0),
+    "Scen 2": ("iva-pi", 11.0),
+    "PID": ("pid", 12.0),
+}
+# Paper 000 Table 2 as printed: e1..e3 (ℓ1, ℓ2), u1..u4 (ℓ1, ℓ2, ℓ∞).
+PAPER_TABLE2: dict[str, list[float]] = {
+    "Scen 1": [
+        1.1,
+        9.6,
+        1.5,
+        12,
+        2.3,
+        20,
+        36,
+        4.7e3,
+        3.5e2,
+        49,
+        6.9e3,
+        3.4e2,
+        45,
+        1.0e4,
+        5.5e2,
+        45,
+        6.0e3,
+        3.4e2,
+    ],
+    "Scen 2": [
+        1.3,
+        11,
+        1.7,
+        13,
+        2.6,
+        23,
+        41,
+        5.3e3,
+        3.5e2,
+        54,
+        7.6e3,
+        3.3e2,
+        50,
+        1.1e4,
+        5.5e2,
+        49,
+        6.5e3,
+        3.3e2,
+    ],
+    "PID": [
+        1.1,
+        9.8,
+        1.7,
+        13,
+        2.4,
+        20,
+        35,
+        4.1e3,
+        2.3e2,
+        48,
+        6.4e3,
+        2.5e2,
+        40,
+        5.7e3,
+        2.4e2,
+        44,
+        5.0e3,
+        2.4e2,
+    ],
+}
+
+
+def signal_norms(x: np.ndarray, ts_s: float) -> dict[str, float]:
+    """Time-scaled discrete norms of a sampled signal x_k (one per control tick).
+
+    ℓ1 = Ts·Σ|x_k| and ℓ2 = sqrt(Ts·Σx_k²) approximate the L1 and L2 norms of the
+    continuous signal, so they do not depend on the sample rate; ℓ∞ = max|x_k|.
+    """
+    a = np.abs(np.asarray(x, dtype=float))
+    return {
+        "l1": float(ts_s * a.sum()),
+        "l2": float(math.sqrt(ts_s * float(np.sum(a * a)))),
+        "linf": float(a.max()) if a.size else 0.0,
+    }
+
+
+def run_table2(cfg: ScenarioConfig) -> ScenarioResult:
+    af = DEFAULT_AIRFRAME
+    ts_s = Rates().control_period_us * 1e-6
+    ref = RateReference(REFERENCE_SEQUENCE)
+    u_hover = af.hover_command_unit()
+    metrics: dict[str, object] = {}
+    series: dict[str, np.ndarray] = {}
+    final = np.zeros(18)
+    for case, (ctrl, volts) in TABLE2_CASES.items():
+        fl = fly_rates(af, ctrl, volts, ref, cfg.duration_s)
+        err = fl.rate_ref_frd_rad_s - fl.rate_frd_rad_s
+        du = fl.cmd_unit - u_hover
+        row: dict[str, dict[str, float]] = {}
+        for i in range(3):
+            n = signal_norms(err[:, i], ts_s)
+            row[f"e{i + 1}"] = {"l1": n["l1"], "l2": n["l2"]}
+        for i in range(4):
+            row[f"u{i + 1}"] = signal_norms(du[:, i], ts_s)
+        metrics[case] = row
+        series["t_s"] = fl.t_s
+        series[f"{case}/rate"] = fl.rate_frd_rad_s
+        series[f"{case}/cmd"] = fl.cmd_unit
+        series["rate_ref"] = fl.rate_ref_frd_rad_s
+        final = fl.final_state
+    metrics["u_reference_unit"] = u_hover
+    metrics["ts_s"] = ts_s
+    return ScenarioResult(
+        scenario="paper1-table2",
+        duration_s=cfg.duration_s,
+        final_state=final_state_dict(final),
+        metrics=metrics,
+        series=series,
+        tables={"table2": table2_markdown(metrics)},
+    )
+
+
+def table2_markdown(metrics: dict[str, object]) -> str:
+    head = ["e1 ℓ1", "e1 ℓ2", "e2 ℓ1", "e2 ℓ2", "e3 ℓ1", "e3 ℓ2"]
+    for i in range(1, 5):
+        head += [f"u{i} ℓ1", f"u{i} ℓ2", f"u{i} ℓ∞"]
+    lines = ["| case | " + " | ".join(head) + " |", "|---|" + "---|" * len(head)]
+    for case in TABLE2_CASES:
+        row = metrics.get(case)
+        if not isinstance(row, dict):
+            continue
+        vals = []
+        for i in range(1, 4):
+            vals += [row[f"e{i}"]["l1"], row[f"e{i}"]["l2"]]
+        for i in range(1, 5):
+            vals += [row[f"u{i}"]["l1"], row[f"u{i}"]["l2"], row[f"u{i}"]["linf"]]
+        lines.append(f"| {case} (this plant) | " + " | ".join(f"{v:.3g}" for v in vals) + " |")
+    for case, vals in PAPER_TABLE2.items():
+        lines.append(f"| {case} (paper) | " + " | ".join(f"{v:.3g}" for v in vals) + " |")
+    return "\n".join(lines)
+
+
+def plot_table2(result: ScenarioResult, out_dir: Path) -> list[Path]:
+    s = result.series
+    t = s["t_s"]
+    ref = s["rate_ref"]
+    cases = [c for c in TABLE2_CASES if f"{c}/rate" in s]
+    panels = []
+    for i, aname in enumerate(AXES):
+        lines = {c: s[f"{c}/rate"][:, i] for c in cases}
+        lines["ref"] = ref[:, i]
+        panels.append((f"{aname} rate [rad/s]", lines))
+    p1 = plot_series(
+        out_dir, "paper1-table2-rates.png", t, panels, title="paper 000 Table 2 sequence: rates"
+    )
+    cmd_panels = [
+        (f"u{i + 1} [PPM unit]", {c: s[f"{c}/cmd"][:, i] for c in cases}) for i in range(4)
+    ]
+    p2 = plot_series(
+        out_dir, "paper1-table2-commands.png", t, cmd_panels, title="Table 2 sequence: commands"
+    )
+    return [p1, p2]
+
+
+register(
+    Scenario(
+        "paper1-rate-step",
+        "paper 000: 0.5 rad/s body-rate steps per axis, IVA-PI / PID / paper gains, 12 V and 11 V",
+        3.0,
+        run_rate_step,
+        plot_rate_step,
+    )
+)
+register(
+    Scenario(
+        "paper1-table2",
+        "paper 000 Table 2: ℓ-norms of rate errors and commands over rate doublets",
+        17.0,
+        run_table2,
+        plot_table2,
+    )
+)
