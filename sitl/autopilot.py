@@ -47,7 +47,7 @@ DEFAULT_PARAMS: dict[str, float] = {
     "NAV_DLL_ACT": 2.0,  # project default RTL; PX4 ships 0 (disabled)
     "COM_OF_LOSS_T": 1.0,
     "COM_OBL_RC_ACT": 5.0,  # project default Hold; PX4 ships 0 (Position mode)
-    "COM_OF_STREAM_T": 1.0,  # project: offboard stream age needed to enter OFFBOARD
+    "COM_OF_STREAM_T": 0.0,  # project: stream age needed to enter OFFBOARD (MAVSDK scripts)
     "COM_RC_LOSS_T": 0.5,
     "NAV_RCL_ACT": 1.0,  # project default Hold (land without position); PX4 ships 2
     "BAT_LOW_THR": 0.15,

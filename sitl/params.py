@@ -419,7 +419,7 @@ PARAM_TABLE: tuple[ParamDef, ...] = (
     ParamDef(
         "NAV_DLL_ACT",
         _I,
-        0,
+        2,
         0,
         6,
         "",
@@ -432,7 +432,7 @@ PARAM_TABLE: tuple[ParamDef, ...] = (
     ParamDef(
         "COM_OBL_RC_ACT",
         _I,
-        0,
+        5,
         0,
         7,
         "",
@@ -441,12 +441,22 @@ PARAM_TABLE: tuple[ParamDef, ...] = (
         "Failsafe",
     ),
     ParamDef(
+        "COM_OF_STREAM_T",
+        _R,
+        0.0,
+        0.0,
+        10.0,
+        "s",
+        "offboard setpoint stream age needed to enter OFFBOARD (0: one recent setpoint)",
+        "Failsafe",
+    ),
+    ParamDef(
         "COM_RC_LOSS_T", _R, 0.5, 0.0, 35.0, "s", "manual control (RC) loss timeout", "Failsafe"
     ),
     ParamDef(
         "NAV_RCL_ACT",
         _I,
-        2,
+        1,
         0,
         6,
         "",
@@ -456,7 +466,7 @@ PARAM_TABLE: tuple[ParamDef, ...] = (
     ParamDef(
         "COM_LOW_BAT_ACT",
         _I,
-        0,
+        3,
         0,
         3,
         "",

@@ -461,7 +461,7 @@ def test_land_descends_at_mpc_land_speed_and_disarms_after_touchdown() -> None:
 
 # ---------------------------------------------------------------- offboard --
 def test_offboard_refused_without_stream_and_accepted_after_one_second() -> None:
-    sim = Sim()
+    sim = Sim({"COM_OF_STREAM_T": 1.0})
     sim.takeoff_to_hold()
     assert not sim.ap.set_mode(FlightMode.OFFBOARD, sim.t).ok
     sim.offboard = TrajectorySetpoint(pos_ned_m=np.array([5.0, 0.0, -3.0]), yaw_rad=0.0)
@@ -475,7 +475,7 @@ def test_offboard_refused_without_stream_and_accepted_after_one_second() -> None
 
 
 def test_offboard_stream_slower_than_2_hz_is_not_a_stream() -> None:
-    sim = Sim()
+    sim = Sim({"COM_OF_STREAM_T": 1.0})
     sim.takeoff_to_hold()
     sim.offboard = TrajectorySetpoint(pos_ned_m=np.array([0.0, 0.0, -3.0]))
     sim.stream_period_s = 0.6

@@ -1,0 +1,241 @@
+"""Shared fixtures for the system tests: the real ``sitl run`` process on offset ports.
+
+Every SITL process is started with ``[sys.executable, "-m", "sitl.cli", "run", ...]`` on a
+port offset no other test module uses, waited for (bounded) until it prints its start-up
+line, and always stopped by its own PID: SIGTERM, a bounded wait, then SIGKILL.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+START_TIMEOUT_S = 30.0
+STOP_TIMEOUT_S = 5.0
+
+# Base ports of PX4 SITL (and of ``sitl run``); an offset shifts all four.
+GCS_REMOTE_PORT = 14550
+API_REMOTE_BASE = 14540
+GCS_LOCAL_BASE = 18570
+API_LOCAL_BASE = 14580
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "slow: a system test that needs real time (1x)")
+    config.addinivalue_line("markers", "system: runs the real SITL process over UDP")
+    config.addinivalue_line("markers", "sitl(**kwargs): options for the sitl fixture (speed, params)")
+
+
+@dataclass
+class SitlProcess:
+    """One running ``sitl run``; ports already include the offset."""
+
+    proc: subprocess.Popen[str]
+    instance: int
+    port_offset: int
+    output: list[str] = field(default_factory=list)
+
+    @property
+    def sysid(self) -> int:
+        return self.instance + 1
+
+    @property
+    def gcs_port(self) -> int:
+        """Where the vehicle sends its ground-station link (a GCS listens with udpin)."""
+        return GCS_REMOTE_PORT + self.port_offset
+
+    @property
+    def api_port(self) -> int:
+        """Where the vehicle sends its API link (MAVSDK listens with udpin)."""
+        return API_REMOTE_BASE + self.instance + self.port_offset
+
+    @property
+    def gcs_listen_port(self) -> int:
+        """The vehicle's own GCS-link socket, for ``udpout`` clients."""
+        return GCS_LOCAL_BASE + self.instance + self.port_offset
+
+    @property
+    def api_listen_port(self) -> int:
+        return API_LOCAL_BASE + self.instance + self.port_offset
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self) -> int:
+        """Terminate this process by its PID; kill it if it does not exit in time."""
+        if self.proc.poll() is None:
+            try:
+                os.kill(self.proc.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(timeout=STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                os.kill(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(timeout=STOP_TIMEOUT_S)
+        return self.proc.returncode
+
+
+def _ports_free(offset: int, instances: int) -> bool:
+    """True when every UDP port the run would bind or talk to is unbound right now."""
+    ports = [GCS_REMOTE_PORT + offset]
+    for i in range(instances):
+        ports += [
+            API_REMOTE_BASE + i + offset,
+            GCS_LOCAL_BASE + i + offset,
+            API_LOCAL_BASE + i + offset,
+        ]
+    socks: list[socket.socket] = []
+    try:
+        for port in ports:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
+class OffsetAllocator:
+    """Hands out port offsets from a module's own range, skipping busy ones.
+
+    Ranges are 100 offsets wide and start at 20000 (so 14540+20000 stays below 65535);
+    the pytest-xdist worker number, if any, moves the whole set so parallel workers differ.
+    """
+
+    def __init__(self, base: int, width: int = 100) -> None:
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
+        shift = 1000 * (int(worker) if worker.isdigit() else 0)
+        self._offsets = itertools.cycle(range(base + shift, base + shift + width, 5))
+        self._lock = threading.Lock()
+
+    def next(self, instances: int = 1) -> int:
+        with self._lock:
+            for _ in range(40):
+                offset = next(self._offsets)
+                if _ports_free(offset, instances):
+                    return offset
+        pytest.skip("no free UDP port offset on 127.0.0.1")
+
+
+def start_sitl(
+    port_offset: int,
+    *,
+    instance: int = 0,
+    speed: float | None = 4.0,
+    params: dict[str, float] | None = None,
+    extra: Sequence[str] = (),
+    seed: int = 0,
+) -> SitlProcess:
+    """Start ``sitl run`` and wait (bounded) for its start-up line; raise if it dies."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "sitl.cli",
+        "run",
+        "--instance",
+        str(instance),
+        "--port-offset",
+        str(port_offset),
+        "--seed",
+        str(seed),
+    ]
+    cmd += ["--realtime"] if speed is None or speed == 1.0 else ["--speed", f"{speed:g}"]
+    for name, value in (params or {}).items():
+        cmd += ["--param", f"{name}={value:g}"]
+    cmd += list(extra)
+    proc = subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        bufsize=1,
+    )
+    sp = SitlProcess(proc, instance, port_offset)
+    ready = threading.Event()
+
+    def _reader() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            sp.output.append(line.rstrip("\n"))
+            if line.startswith("sitl: instance"):
+                ready.set()
+        ready.set()  # EOF: the process ended
+
+    threading.Thread(target=_reader, daemon=True).start()
+    if not ready.wait(START_TIMEOUT_S) or not sp.alive():
+        sp.stop()
+        raise RuntimeError(
+            f"sitl run did not start within {START_TIMEOUT_S} s: {' '.join(cmd)}\n"
+            + "\n".join(sp.output[-20:])
+        )
+    return sp
+
+
+SitlFactory = Callable[..., SitlProcess]
+
+
+@pytest.fixture
+def sitl_factory(request: pytest.FixtureRequest) -> Iterator[SitlFactory]:
+    """Start any number of SITL processes; all are stopped by PID at teardown.
+
+    The module sets ``PORT_OFFSET_BASE`` to claim its own offset range.
+    """
+    base = int(getattr(request.module, "PORT_OFFSET_BASE", 20000))
+    alloc = _allocators.setdefault(base, OffsetAllocator(base))
+    started: list[SitlProcess] = []
+
+    def factory(
+        *,
+        instance: int = 0,
+        port_offset: int | None = None,
+        instances: int = 1,
+        **kwargs: object,
+    ) -> SitlProcess:
+        offset = alloc.next(instances) if port_offset is None else port_offset
+        sp = start_sitl(offset, instance=instance, **kwargs)  # type: ignore[arg-type]
+        started.append(sp)
+        return sp
+
+    try:
+        yield factory
+    finally:
+        for sp in started:
+            sp.stop()
+
+
+_allocators: dict[int, OffsetAllocator] = {}
+
+
+@pytest.fixture
+def sitl(sitl_factory: SitlFactory, request: pytest.FixtureRequest) -> SitlProcess:
+    """One SITL at the speed and params a test gives with ``@pytest.mark.sitl(...)``."""
+    marker = request.node.get_closest_marker("sitl")
+    kwargs = dict(marker.kwargs) if marker is not None else {}
+    return sitl_factory(**kwargs)
+
+
+def wait_until(pred: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.05) -> None:
+    """Poll ``pred`` until true; fail with ``what`` after ``timeout_s`` wall seconds."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return
+        time.sleep(poll_s)
+    raise AssertionError(f"{what} not reached within {timeout_s} s")
