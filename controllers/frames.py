@@ -12,10 +12,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-Vec3 = Sequence[float]
+Vec3 = Sequence[float] | np.ndarray
+Quat = Sequence[float] | np.ndarray
 
 
-def quat_normalize(q: Sequence[float]) -> np.ndarray:
+def quat_normalize(q: Quat) -> np.ndarray:
     a = np.asarray(q, dtype=float)
     n = float(np.linalg.norm(a))
     if not math.isfinite(n) or n == 0.0:
@@ -23,7 +24,7 @@ def quat_normalize(q: Sequence[float]) -> np.ndarray:
     return a / n
 
 
-def quat_multiply(a: Sequence[float], b: Sequence[float]) -> np.ndarray:
+def quat_multiply(a: Quat, b: Quat) -> np.ndarray:
     aw, ax, ay, az = a
     bw, bx, by, bz = b
     return np.array(
@@ -36,11 +37,11 @@ def quat_multiply(a: Sequence[float], b: Sequence[float]) -> np.ndarray:
     )
 
 
-def quat_conjugate(q: Sequence[float]) -> np.ndarray:
+def quat_conjugate(q: Quat) -> np.ndarray:
     return np.array([q[0], -q[1], -q[2], -q[3]], dtype=float)
 
 
-def quat_to_rotmat(q: Sequence[float]) -> np.ndarray:
+def quat_to_rotmat(q: Quat) -> np.ndarray:
     """Rotation matrix R (body → world) of a unit quaternion."""
     w, x, y, z = q
     return np.array(
@@ -66,7 +67,7 @@ def euler_to_quat(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarr
     )
 
 
-def quat_to_euler(q: Sequence[float]) -> tuple[float, float, float]:
+def quat_to_euler(q: Quat) -> tuple[float, float, float]:
     """(roll, pitch, yaw) in rad, ZYX; pitch is clamped at ±90° (gimbal lock)."""
     w, x, y, z = q
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -96,6 +97,6 @@ _Q_NED_TO_ENU = np.array([0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0])
 _Q_FLU_TO_FRD = np.array([0.0, 1.0, 0.0, 0.0])
 
 
-def quat_frd_ned_to_flu_enu(q_wxyz: Sequence[float]) -> np.ndarray:
+def quat_frd_ned_to_flu_enu(q_wxyz: Quat) -> np.ndarray:
     """Attitude of an FRD body in NED → attitude of the same body as FLU in ENU."""
     return quat_multiply(quat_multiply(_Q_NED_TO_ENU, q_wxyz), _Q_FLU_TO_FRD)
