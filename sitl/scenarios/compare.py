@@ -48,7 +48,9 @@ def _winners(sub: dict[str, dict[str, Any]]) -> dict[str, Any]:
             m["settling_time_s"] for per_v in rs[ctrl].values() for m in per_v.values()
         )
     if worst:
-        out["rate_step_fastest_worst_case"] = min(worst, key=lambda c: worst[c])
+        # Settling times within a millisecond are one result, not a win.
+        best = min(worst.values())
+        out["rate_step_fastest_worst_case"] = " = ".join(c for c in worst if worst[c] - best < 1e-3)
         out["rate_step_worst_settling_s"] = worst
     t2 = sub.get("paper1-table2", {})
     e_l2 = {
