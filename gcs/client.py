@@ -69,6 +69,8 @@ class GcsClient:
         self.link = link
         self.clock = clock
         self.log = log
+        if log is not None:
+            link.tlog = log
         self.model = VehicleModel(link.description, sysid, plot_window_s)
         self.commands = CommandSender(self.link.send, self.model)
         self.params = ParamClient(self.link.send, self.model)

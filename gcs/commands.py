@@ -42,6 +42,16 @@ NAN = math.nan
 Send = Callable[[Any], None]
 
 
+def recent_warning(model: VehicleModel, t_s: float) -> str:
+    """The latest warning-or-worse STATUSTEXT of the last second: a refusal's reason."""
+    for st in reversed(model.statustexts):
+        if t_s - st.t_s > REASON_WINDOW_S:
+            break
+        if st.severity <= mavlink.MAV_SEVERITY_WARNING:
+            return st.text
+    return ""
+
+
 class Outcome(enum.Enum):
     PENDING = "pending"
     ACCEPTED = "accepted"
@@ -191,12 +201,7 @@ class CommandSender:
         p.request.finish(outcome, t_s, reason)
 
     def _reason_before(self, t_s: float) -> str:
-        for st in reversed(self._model.statustexts):
-            if t_s - st.t_s > REASON_WINDOW_S:
-                break
-            if st.severity <= mavlink.MAV_SEVERITY_WARNING:
-                return st.text
-        return ""
+        return recent_warning(self._model, t_s)
 
     def _attach_late_reason(self, msg: Any, t_s: float) -> None:
         # Some vehicles send the reason just after the ACK; add it to a bare refusal.
@@ -298,8 +303,11 @@ class ParamClient:
         if p.value is None or echoed is None or same_param_value(p.param_type, p.value, echoed):
             p.request.finish(Outcome.ACCEPTED, t_s, "")
         else:
+            said = recent_warning(self._model, t_s)
             p.request.finish(
-                Outcome.DENIED, t_s, f"vehicle kept {name}={echoed} (out of range or refused)"
+                Outcome.DENIED,
+                t_s,
+                said or f"vehicle kept {name}={echoed} (out of range or refused)",
             )
 
     def tick(self, t_s: float) -> None:
@@ -416,12 +424,7 @@ class MissionUploader:
                 self._request.finish(Outcome.DENIED, t_s, reason)
 
     def _model_reason(self, t_s: float) -> str:
-        for st in reversed(self._model.statustexts):
-            if t_s - st.t_s > REASON_WINDOW_S:
-                break
-            if st.severity <= mavlink.MAV_SEVERITY_WARNING:
-                return st.text
-        return ""
+        return recent_warning(self._model, t_s)
 
     def tick(self, t_s: float) -> None:
         if not self.busy or t_s < self._deadline_s:

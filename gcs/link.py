@@ -71,6 +71,7 @@ class FrameLog(Protocol):
 
 class Link(Protocol):
     description: str
+    tlog: FrameLog | None
 
     def send(self, msg: Msg) -> None: ...
 
@@ -168,6 +169,8 @@ class UdpLink(_CodecLink):
             self._sock.close()
             raise LinkError(f"cannot open {self.endpoint}: {exc.strerror or exc}") from None
         self._sock.setblocking(False)
+        if self.endpoint.mode == "udpin":
+            self.endpoint = Endpoint("udpin", self.endpoint.host, self.local_port)
         self.description = str(self.endpoint)
 
     @property

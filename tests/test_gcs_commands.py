@@ -97,12 +97,12 @@ def test_int32_params_travel_bytewise(value: int):
 
 
 def test_model_folds_telemetry_units_and_ignores_other_systems():
-    c, link, clock = _client()
+    c, link, _clock = _client()
+    link.inject(mavlink.MAVLink_local_position_ned_message(0, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3))
     link.inject(
-        mavlink.MAVLink_local_position_ned_message(0, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3)
-    )
-    link.inject(
-        mavlink.MAVLink_global_position_int_message(0, 473977420, 85455940, 491000, 3000, 0, 0, 0, 0)
+        mavlink.MAVLink_global_position_int_message(
+            0, 473977420, 85455940, 491000, 3000, 0, 0, 0, 0
+        )
     )
     link.inject(
         mavlink.MAVLink_battery_status_message(0, 0, 0, 0, [16200] + [65535] * 9, 0, -1, -1, 87)
@@ -151,7 +151,7 @@ def test_plot_series_are_time_windowed():
 
 
 def test_arm_is_400_p1_1_and_accepted_on_ack():
-    c, link, clock = _client()
+    c, link, _clock = _client()
     r = c.do("arm")
     (cmd,) = link.sent_of_type("COMMAND_LONG")
     assert (cmd.command, cmd.param1, cmd.target_system, cmd.target_component) == (400, 1, 1, 1)
@@ -161,7 +161,7 @@ def test_arm_is_400_p1_1_and_accepted_on_ack():
 
 
 def test_denied_carries_the_statustext_reason_sent_with_it():
-    c, link, clock = _client()
+    c, link, _clock = _client()
     r = c.do("arm")
     link.inject(mavlink.MAVLink_statustext_message(3, b"Arming denied: no GPS fix"))
     link.inject(_ack(400, mavlink.MAV_RESULT_DENIED))
@@ -181,7 +181,7 @@ def test_unanswered_command_is_retried_three_times_then_timed_out():
 
 
 def test_ack_addressed_to_another_gcs_is_ignored():
-    c, link, clock = _client()
+    c, link, _clock = _client()
     r = c.do("arm")
     link.inject(mavlink.MAVLink_command_ack_message(400, 0, 0, 0, 245, 190))
     c.step()
@@ -189,7 +189,7 @@ def test_ack_addressed_to_another_gcs_is_ignored():
 
 
 def test_unsupported_is_reported():
-    c, link, clock = _client()
+    c, link, _clock = _client()
     r = c.do("land")
     link.inject(_ack(21, mavlink.MAV_RESULT_UNSUPPORTED))
     c.step()
@@ -197,7 +197,7 @@ def test_unsupported_is_reported():
 
 
 def test_kill_and_mode_encoding():
-    c, link, clock = _client()
+    c, link, _clock = _client()
     c.do("kill")
     (kill,) = link.sent_of_type("COMMAND_LONG")
     assert (kill.command, kill.param1, kill.param2) == (400, 0, 21196)
@@ -210,7 +210,7 @@ def test_kill_and_mode_encoding():
 
 
 def test_takeoff_sets_mis_takeoff_alt_then_sends_22_with_nan():
-    c, link, clock = _client()
+    c, link, _clock = _client()
     r = c.do("takeoff", altitude_m=7.5)
     (ps,) = link.sent_of_type("PARAM_SET")
     assert ps.param_id == "MIS_TAKEOFF_ALT" and ps.param_value == 7.5 and ps.param_type == 9
@@ -225,7 +225,7 @@ def test_takeoff_sets_mis_takeoff_alt_then_sends_22_with_nan():
 
 
 def test_param_set_refused_when_echo_differs():
-    c, link, clock = _client()
+    c, link, _clock = _client()
     link.inject(mavlink.MAVLink_param_value_message(b"SIM_ATT_CTRL", param_to_wire(6, 0), 6, 60, 1))
     c.step()
     r = c.set_param("SIM_ATT_CTRL", 7)
@@ -244,8 +244,8 @@ def test_param_get_times_out_after_retries():
 
 
 def test_bad_param_name_raises():
-    c, link, clock = _client()
-    with pytest.raises(ValueError, match="1..16 ASCII"):
+    c, _link, _clock = _client()
+    with pytest.raises(ValueError, match=r"1\.\.16 ASCII"):
         c.set_param("A_NAME_LONGER_THAN_16", 1.0)
 
 

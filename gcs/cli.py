@@ -1,0 +1,168 @@
+"""``gcs`` command line: the ground station, and ``gcs demo`` with its own vehicle.
+
+    gcs [--connect udpin://127.0.0.1:14550] [--host 127.0.0.1] [--port 8080]
+    gcs demo [--port 8080] [--speed X]      # starts one ``sitl run`` and connects to it
+
+Ctrl-C stops everything (the demo's vehicle too) without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
+
+from gcs.link import LinkError, UdpLink, parse_endpoint
+
+DEFAULT_CONNECT = "udpin://127.0.0.1:14550"
+
+
+class CliError(Exception):
+    """A user error: one line on stderr, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise CliError(message)
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be 0..65535, got {value}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _add_page_options(p: argparse.ArgumentParser, defaults: argparse.Namespace | None) -> None:
+    def d(value: object) -> object:
+        return value if defaults is not None else argparse.SUPPRESS
+
+    p.add_argument("--host", default=d("127.0.0.1"), help="web page address (default 127.0.0.1)")
+    p.add_argument("--port", type=_port, default=d(8080), help="web page port (default 8080)")
+    p.add_argument("--logs", type=Path, default=d(Path("logs")), help="tlog folder (default logs/)")
+    p.add_argument("--no-log", action="store_true", default=d(False), help="do not write a tlog")
+    p.add_argument("--duration", type=_positive, default=d(None), help="exit after S seconds")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="gcs", description="Ground station for PX4-like vehicles (web view)")
+    p.add_argument("--connect", default=DEFAULT_CONNECT, help=f"default {DEFAULT_CONNECT}")
+    _add_page_options(p, argparse.Namespace())
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+    d = sub.add_parser("demo", help="start one simulated vehicle and fly it from the page")
+    # Accept the page options after "demo" too, without overwriting ones given before it.
+    _add_page_options(d, None)
+    d.add_argument("--speed", type=_positive, default=1.0, help="simulation speed factor")
+    d.add_argument("--seed", type=int, default=0)
+    return p
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start_vehicle(gcs_port: int, speed: float, seed: int) -> subprocess.Popen[bytes]:
+    ports = [_free_udp_port() for _ in range(3)]
+    cmd = [
+        sys.executable, "-m", "sitl.cli", "run", "--speed", str(speed), "--seed", str(seed),
+        "--gcs-port", str(gcs_port), "--api-port", str(ports[0]),
+        "--listen-port", str(ports[1]), "--api-listen-port", str(ports[2]),
+    ]  # fmt: skip
+    # Own process group: the terminal's Ctrl-C reaches us only, and we stop the child.
+    return subprocess.Popen(cmd, start_new_session=True)
+
+
+def _stop_vehicle(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5.0)
+
+
+def _serve(args: argparse.Namespace, link: UdpLink, vehicle: subprocess.Popen[bytes] | None) -> int:
+    from gcs.client import GcsClient
+    from gcs.tlog import ConnectionLog
+    from gcs.view import GcsView, warn_if_public
+
+    warning = warn_if_public(args.host)
+    if warning:
+        print(warning, file=sys.stderr)
+    log = None if args.no_log else ConnectionLog(args.logs, time.time)
+    client = GcsClient(link, log=log)
+    try:
+        view = GcsView(client, host=args.host, port=args.port)
+    except OSError as exc:
+        client.close()
+        raise CliError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    client.start()
+    view.start()
+    print(f"gcs: {view.url}  (vehicle link {link.description}; Ctrl-C to quit)", flush=True)
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    try:
+        while not stop.wait(0.2):
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            if vehicle is not None and vehicle.poll() is not None:
+                print(f"gcs: the vehicle exited with code {vehicle.returncode}", file=sys.stderr)
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        view.close()
+        client.close()
+        if vehicle is not None:
+            _stop_vehicle(vehicle)
+        if log is not None and log.path is not None:
+            print(f"gcs: telemetry log {log.path}", flush=True)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        if args.command == "demo":
+            link = UdpLink(parse_endpoint("udpin://127.0.0.1:0"))
+            vehicle = _start_vehicle(link.local_port, args.speed, args.seed)
+            try:
+                return _serve(args, link, vehicle)
+            finally:
+                _stop_vehicle(vehicle)
+        link = UdpLink(parse_endpoint(args.connect))
+        return _serve(args, link, None)
+    except (CliError, LinkError) as exc:
+        print(f"gcs: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
