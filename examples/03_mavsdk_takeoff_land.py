@@ -67,18 +67,8 @@ def main() -> None:
     ap.add_argument("--port-offset", type=int, default=0)
     ap.add_argument("--speed", type=float, default=1.0)
     args = ap.parse_args()
-    vehicle = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl.cli",
-            "run",
-            "--speed",
-            str(args.speed),
-            "--port-offset",
-            str(args.port_offset),
-        ]  # fmt: skip
-    )
+    cmd = [sys.executable, "-m", "sitl.cli", "run", "--speed", str(args.speed)]
+    vehicle = subprocess.Popen([*cmd, "--port-offset", str(args.port_offset)])
     try:
         asyncio.run(fly(14540 + args.port_offset))
     finally:
