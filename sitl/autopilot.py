@@ -14,7 +14,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -132,6 +132,7 @@ _POSITION_MODES = {
 _MAX_TICK_DT_S = 0.1  # integrators never take a bigger step, however long the pause
 _TAKEOFF_HEIGHT_M = 0.3  # height above ground at which a manual take-off counts as airborne
 _OFFBOARD_MAX_GAP_S = 0.5  # 2 Hz, PX4's minimum offboard rate
+_CARROT_LEASH_M = 0.3  # how far a velocity-offboard reference point may lead the vehicle
 _MAX_MISSION_ALT_M = 10_000.0
 
 
@@ -337,6 +338,9 @@ class Autopilot(AutopilotPort):
 
         # Offboard stream.
         self._ob_setpoint: Setpoint | None = None
+        # Velocity-only offboard axes fly a reference point moved by the velocity setpoint, so
+        # the position loop's integral removes the steady speed error drag would leave.
+        self._ob_carrot_ned_m = np.full(3, np.nan)
         self._ob_last_t_s: float | None = None
         self._ob_streak_start_s: float | None = None
 
@@ -1243,7 +1247,26 @@ class Autopilot(AutopilotPort):
 
     def _run_offboard(self, t_s: float, dt: float) -> Setpoint:
         sp = self._ob_setpoint
-        return sp if sp is not None else self._hold_setpoint()
+        if sp is None:
+            return self._hold_setpoint()
+        carrot = self._ob_carrot_ned_m
+        if not isinstance(sp, TrajectorySetpoint) or sp.vel_ned_m_s is None or sp.tilt_rp_rad:
+            carrot[:] = np.nan
+            return sp
+        pos, vel_ref = self._pos(), sp.vel_ned_m_s
+        free = np.isnan(sp.pos_ned_m) & np.isfinite(vel_ref)
+        carrot[~free] = np.nan
+        if not free.any():
+            return sp
+        start = free & np.isnan(carrot)
+        carrot[start] = pos[start]
+        carrot[free] += vel_ref[free] * dt
+        # A leash keeps the point near the vehicle when it cannot follow (tilt or thrust
+        # limit), so the point does not run away and the vehicle does not lunge after it.
+        carrot[free] = np.clip(
+            carrot[free], pos[free] - _CARROT_LEASH_M, pos[free] + _CARROT_LEASH_M
+        )
+        return replace(sp, pos_ned_m=np.where(free, carrot, sp.pos_ned_m))
 
     def _run_mode(self, t_s: float, dt: float) -> Setpoint:
         mode = self._mode

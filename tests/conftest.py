@@ -7,6 +7,7 @@ line, and always stopped by its own PID: SIGTERM, a bounded wait, then SIGKILL.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import signal
@@ -35,7 +36,9 @@ API_LOCAL_BASE = 14580
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "slow: a system test that needs real time (1x)")
     config.addinivalue_line("markers", "system: runs the real SITL process over UDP")
-    config.addinivalue_line("markers", "sitl(**kwargs): options for the sitl fixture (speed, params)")
+    config.addinivalue_line(
+        "markers", "sitl(**kwargs): options for the sitl fixture (speed, params)"
+    )
 
 
 @dataclass
@@ -76,10 +79,8 @@ class SitlProcess:
     def stop(self) -> int:
         """Terminate this process by its PID; kill it if it does not exit in time."""
         if self.proc.poll() is None:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.kill(self.proc.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
             try:
                 self.proc.wait(timeout=STOP_TIMEOUT_S)
             except subprocess.TimeoutExpired:
