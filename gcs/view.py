@@ -40,12 +40,6 @@ PLOT_WINDOWS_S = {"10 s": 10.0, "30 s": 30.0, "60 s": 60.0}
 STICK_HOLD_HZ = 10.0
 STICK_HOLD_DEFLECTION = 0.6
 
-_COLOURS = {
-    Outcome.ACCEPTED: "green",
-    Outcome.PENDING: "gray",
-    Outcome.TIMED_OUT: "orange",
-}
-
 
 def _enu(v: Any) -> np.ndarray:
     return ned_to_enu(np.asarray(v, dtype=float))
@@ -204,8 +198,8 @@ class GcsView:
 
     def _show(self, r: Request) -> None:
         def render(req: Request) -> None:
-            colour = _COLOURS.get(req.outcome, "red")
-            self.answer.content = f"<span style='color:{colour}'>{req.summary()}</span>"
+            mark = {Outcome.ACCEPTED: "✅", Outcome.PENDING: "⏳"}.get(req.outcome, "⚠️")
+            self.answer.content = f"{mark} **{req.summary()}**"
 
         render(r)
         r.on_done(render)
@@ -395,7 +389,7 @@ class GcsView:
         try:
             traj = self.build_trajectory()
         except (TrajectoryError, ValueError) as exc:
-            self.traj_msg.content = f"<span style='color:red'>refused: {exc}</span>"
+            self.traj_msg.content = f"⚠️ **refused: {exc}**"
             return
         self.traj_msg.content = f"{traj.name}: {traj.duration_s:.0f} s"
         self.scene.clear_trail()
@@ -498,8 +492,8 @@ class GcsView:
     # -- per-client and periodic --------------------------------------------------------
 
     def _on_client(self, client: viser.ClientHandle) -> None:
-        client.camera.position = (-6.0, -6.0, 5.0)
-        client.camera.look_at = (0.0, 0.0, 1.0)
+        client.camera.position = (-2.5, -2.5, 1.8)
+        client.camera.look_at = (0.0, 0.0, 0.3)
 
     def _status_text(self) -> str:
         m = self.client.model

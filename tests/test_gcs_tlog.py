@@ -119,9 +119,7 @@ def test_connection_log_names_file_by_sysid_and_keeps_frames_seen_before(tmp_pat
     wall = FakeWall()
     log = ConnectionLog(tmp_path / "logs", wall)
     link = FakeLink(tlog=log, vehicle_sysid=3)
-    link.inject(
-        mavlink.MAVLink_heartbeat_message(2, 12, 129, 0, 3, 3), sysid=3
-    )
+    link.inject(mavlink.MAVLink_heartbeat_message(2, 12, 129, 0, 3, 3), sysid=3)
     msgs = link.poll(0.0)
     assert len(msgs) == 1 and len(link.sent) == 1  # one received, one GCS heartbeat sent
     path = log.start(3)
