@@ -121,7 +121,10 @@ def _serve(args: argparse.Namespace, link: UdpLink, vehicle: subprocess.Popen[by
         client.close()
         raise CliError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    # Handled explicitly: a shell that starts us in the background ignores SIGINT,
+    # and Ctrl-C must still stop the page, the link and the demo's vehicle.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     client.start()
     view.start()
     print(f"gcs: {view.url}  (vehicle link {link.description}; Ctrl-C to quit)", flush=True)
