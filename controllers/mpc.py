@@ -67,6 +67,10 @@ class MPCConfig:
     torque_max_nm: Vec3f | None = None
     torque_rate_max_nm_s: Vec3f | None = None
     solver: MPCSolver = "osqp"
+    # Paper eq. 44 holds r(k) constant over the horizon. With preview, a reference
+    # rate given as feed-forward (the yaw rate of a yaw trajectory) ramps it:
+    # r(k+i) = r(k) + i·Ts·ṙ, so the MPC no longer lags a moving heading.
+    reference_preview: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.ts_s) and self.ts_s > 0.0):
@@ -109,6 +113,7 @@ def default_mpc_config(airframe: Airframe, solver: MPCSolver = "osqp") -> MPCCon
         torque_max_nm=tmax,
         torque_rate_max_nm_s=(tmax[0] / 0.025, tmax[1] / 0.025, tmax[2] / 0.025),
         solver=solver,
+        reference_preview=True,
     )
 
 
@@ -198,6 +203,9 @@ class AttitudeMPC:
         self._m_e = self.theta.T @ q_bar @ r_bar  # multiplies (r − y)
         self._m_d = self.theta.T @ q_bar @ h_delta  # multiplies δx_m
         hinv = np.linalg.inv(self.hessian)
+        ramp = np.kron(cfg.ts_s * np.arange(1, npz + 1, dtype=float)[:, None], np.eye(3))
+        self._m_v = self.theta.T @ q_bar @ ramp  # multiplies the reference rate ṙ
+        self.gain_preview_full = hinv @ self._m_v
         # Eq. 46: first p rows of (ΘᵀQ̄Θ + Ḡ)⁻¹Θᵀ Q̄(R̄ r − H x).
         self.gain_full = np.hstack([hinv @ self._m_e, -(hinv @ self._m_d)])
         self.gain = np.ascontiguousarray(self.gain_full[:3])
@@ -265,13 +273,15 @@ class AttitudeMPC:
         self._u_prev = [0.0, 0.0, 0.0]
         self._tau_est = [0.0, 0.0, 0.0]
 
-    def _qp_move(self, z: list[float]) -> list[float]:
+    def _qp_move(self, z: list[float], ref_rate: np.ndarray | None = None) -> list[float]:
         assert self._solver is not None
         zv = np.array(z)
         # The QP is convex: if the unconstrained optimum (eq. 45) is feasible it is
         # the QP's solution, exactly, and no solver noise enters the integrating
         # u = u(k−1) + δu. OSQP runs only when a bound would be violated.
         du_all = self.gain_full @ zv
+        if ref_rate is not None:
+            du_all = du_all + self.gain_preview_full @ ref_rate
         nc = self.config.nc_horizon
         up = np.array(self._u_prev)
         feasible = True
@@ -282,7 +292,10 @@ class AttitudeMPC:
             feasible = bool(np.all(np.abs(u_path) <= self._pos_tmax))
         if feasible:
             return du_all[:3].tolist()
-        q = (self._m_d @ zv[3:] - self._m_e @ zv[:3]) * self._cost_scale
+        q = self._m_d @ zv[3:] - self._m_e @ zv[:3]
+        if ref_rate is not None:
+            q = q - self._m_v @ ref_rate
+        q = q * self._cost_scale
         if self._tmax is not None:
             self._l[: self._n_u_rows] = np.tile(self._neg_tmax - up, nc)
             self._u[: self._n_u_rows] = np.tile(self._pos_tmax - up, nc)
@@ -316,8 +329,13 @@ class AttitudeMPC:
         angles_rad: Floats,
         rate_frd_rad_s: Floats,
         ref_rad: Floats,
+        ref_rate_rad_s: Floats | None = None,
     ) -> tuple[float, float, float]:
-        """Torque (τx, τy, τz) FRD N·m from measured Euler angles/rates and references."""
+        """Torque (τx, τy, τz) FRD N·m from measured Euler angles/rates and references.
+
+        ``ref_rate_rad_s`` (roll, pitch, yaw reference rates) is used only with
+        ``MPCConfig.reference_preview``.
+        """
         a0, a1, a2 = float(angles_rad[0]), float(angles_rad[1]), float(angles_rad[2])
         x = [
             a0,
@@ -340,12 +358,22 @@ class AttitudeMPC:
         z[5] = (z[5] + math.pi) % two_pi - math.pi  # yaw increment across ±π
         self._x_prev = x
         solver = self.config.solver
-        if solver == "unconstrained":
-            du = self._gain_move(z)
-        elif solver == "osqp" and self._solver is not None:
-            du = self._qp_move(z)
+        rr = None
+        if self.config.reference_preview and ref_rate_rad_s is not None:
+            rr = np.asarray(ref_rate_rad_s, dtype=float)
+            if not rr.any():
+                rr = None
+        if solver == "osqp" and self._solver is not None:
+            du = self._qp_move(z, rr)
         else:
-            du = self._clip_move(self._gain_move(z))
+            du = self._gain_move(z)
+            if rr is not None:
+                du = [
+                    a + b
+                    for a, b in zip(du, (self.gain_preview_full[:3] @ rr).tolist(), strict=True)
+                ]
+            if solver != "unconstrained":
+                du = self._clip_move(du)
         up = self._u_prev
         u = [up[0] + du[0], up[1] + du[1], up[2] + du[2]]
         self._u_prev = u
@@ -362,5 +390,8 @@ class AttitudeMPC:
         """Same contract as ``AttitudePD.update``: torque (τx, τy, τz) FRD in N·m."""
         angles = quat_to_euler(q_wxyz.tolist() if isinstance(q_wxyz, np.ndarray) else q_wxyz)
         return self.update_euler(
-            angles, rate_frd_rad_s, (target.roll_rad, target.pitch_rad, target.yaw_rad)
+            angles,
+            rate_frd_rad_s,
+            (target.roll_rad, target.pitch_rad, target.yaw_rad),
+            (0.0, 0.0, target.yaw_rate_rad_s),
         )

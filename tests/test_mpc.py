@@ -235,3 +235,28 @@ def test_bad_config_rejected(kwargs: dict[str, object], match: str) -> None:
     with pytest.raises(MPCConfigError, match=match):
         MPCConfig(**kwargs)  # type: ignore[arg-type]
     assert issubclass(MPCConfigError, ValueError)
+
+
+@pytest.mark.parametrize("solver", ["unconstrained", "osqp"])
+def test_reference_preview_removes_the_lag_on_a_yaw_ramp(solver: str) -> None:
+    # A heading turning at 0.5 rad/s: with eq. 44's constant reference the MPC trails it
+    # by a steady lag; with the rate as preview it tracks it.
+    yaw_rate = 0.5
+    lags = {}
+    for preview in (False, True):
+        base = default_mpc_config(AF, solver=solver)  # type: ignore[arg-type]
+        cfg = MPCConfig(**{**base.__dict__, "reference_preview": preview})
+        mpc = AttitudeMPC(AF, cfg)
+        x = np.zeros(9)
+        a_p, b_p, _ = attitude_model(AF.inertia_kg_m2, AF.motor_tau_s, TS, True)
+        errs = []
+        for k in range(int(3.0 / TS)):
+            ref_yaw = yaw_rate * k * TS
+            u = np.asarray(
+                mpc.update_euler(x[:3], x[3:6], (0.0, 0.0, ref_yaw), (0.0, 0.0, yaw_rate))
+            )
+            x = a_p @ x + b_p @ u
+            errs.append(ref_yaw - x[2])
+        lags[preview] = float(np.mean(np.abs(errs[-100:])))
+    assert lags[False] > 0.01  # the paper's formulation really lags
+    assert lags[True] < 0.2 * lags[False]
