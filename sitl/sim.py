@@ -24,10 +24,8 @@ from sitl.clock import Pacer, SimClock
 from sitl.plant import I_POS, I_QUAT, I_RATE, I_VEL, Plant
 
 
-class ControlLaw(Protocol):
-    def __call__(self, t_s: float, est: VehicleEstimate) -> np.ndarray:
-        """PPM command per motor for the next control period."""
-        ...
+# (t_s, estimate) -> PPM command per motor for the next control period.
+ControlLaw = Callable[[float, VehicleEstimate], np.ndarray]
 
 
 class WrenchSource(Protocol):
