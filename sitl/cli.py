@@ -79,6 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--api-listen-port", type=_port, help="own API-link port base (default 14580, +N)"
     )
+    run.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing: FILE holds the 32-byte key (raw or 64 hex digits); "
+        "state-changing messages must then be signed",
+    )
     run.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser
 
@@ -155,7 +162,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if getattr(args, flag) is not None:
             ports_kw[key] = getattr(args, flag)
     ports = UdpPorts(**ports_kw)  # type: ignore[arg-type]
-    vehicle = SitlVehicle(cfg)
+    signing = None
+    if args.signing_key is not None:
+        from sitl.mavlink.signing import MavlinkSigning, load_key, unix_to_timestamp
+
+        # Signing timestamps are wall time by the MAVLink spec; they never reach the simulation.
+        signing = MavlinkSigning(load_key(args.signing_key), lambda: unix_to_timestamp(time.time()))
+    vehicle = SitlVehicle(cfg, signing=signing)
     transport = UdpTransport(ports)
     try:
         transport.open()
@@ -179,7 +192,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(
         f"sitl: instance {args.instance} (sysid {cfg.sysid}) {pace}; "
         f"GCS link {ports.gcs_local[1]} -> {ports.gcs_remote[1]}, "
-        f"API link {ports.api_local[1]} -> {ports.api_remote[1]}",
+        f"API link {ports.api_local[1]} -> {ports.api_remote[1]}"
+        + ("; MAVLink 2 signing on" if signing is not None else ""),
         flush=True,
     )
     runner = VehicleRunner(vehicle, transport, Pacer(speed), tlog)

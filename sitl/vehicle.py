@@ -27,6 +27,7 @@ from sitl.autopilot import Autopilot, AuxTelemetry
 from sitl.clock import SimClock
 from sitl.environment import Environment, Wind
 from sitl.mavlink.router import MavlinkVehicle
+from sitl.mavlink.signing import MavlinkSigning
 from sitl.params import ParamStore
 from sitl.plant import I_BATT, BatteryConfig, Plant
 from sitl.sim import Rates, Simulation, truth_estimate
@@ -81,7 +82,12 @@ class _AutopilotWithParamHook:
 
 
 class SitlVehicle:
-    def __init__(self, config: VehicleConfig | None = None, clock: SimClock | None = None) -> None:
+    def __init__(
+        self,
+        config: VehicleConfig | None = None,
+        clock: SimClock | None = None,
+        signing: MavlinkSigning | None = None,
+    ) -> None:
         self.config = cfg = config or VehicleConfig()
         self.clock = clock or SimClock()
         self.airframe = cfg.airframe
@@ -127,6 +133,7 @@ class SitlVehicle:
             sysid=cfg.sysid,
             params=self.params,
             clock_fn=self.clock.now_s,
+            signing=signing,
         )
         self._last_est: VehicleEstimate | None = None
 

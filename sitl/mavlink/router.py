@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Hashable, Iterable
 from dataclasses import dataclass
+from typing import Any
 
 from sitl.mavlink import mavlink2 as mav
 from sitl.mavlink.command import CommandService
@@ -24,15 +25,18 @@ from sitl.mavlink.manual import ManualControlService
 from sitl.mavlink.mission import MissionService
 from sitl.mavlink.offboard import OffboardService
 from sitl.mavlink.param import ParamService
+from sitl.mavlink.signing import MavlinkSigning, SigCheck, needs_signature
 from sitl.mavlink.statustext import EventService
 from sitl.mavlink.telemetry import PROFILE_NORMAL, PROFILE_ONBOARD, TelemetryService
-from sitl.mavlink.wire import Outgoing, StatusText
+from sitl.mavlink.wire import SEVERITY_WARNING, Outgoing, StatusText, targets_us
 from sitl.params import ParamStore
 from sitl.vehicle_api import AutopilotPort
 
 log = logging.getLogger(__name__)
 
 MAX_LINKS = 16
+# At most one "signature required" STATUSTEXT per link in this many (simulated) seconds.
+UNSIGNED_TEXT_INTERVAL_S = 5.0
 
 
 @dataclass(slots=True)
@@ -75,6 +79,7 @@ class MavlinkVehicle:
         links: Iterable[tuple[Hashable, str]] = (),
         mission_retry_s: float = 0.25,
         mission_max_retries: int = 5,
+        signing: MavlinkSigning | None = None,
     ) -> None:
         if not 1 <= sysid <= 255:
             raise ValueError(f"sysid {sysid} must be in 1..255")
@@ -97,6 +102,8 @@ class MavlinkVehicle:
         self.events = EventService(autopilot, self.text)
         self._links: dict[Hashable, _Link] = {}
         self.stats = LinkStats()
+        self.signing = signing
+        self._unsigned_text_t: dict[Hashable, float] = {}
         handlers = {
             "HEARTBEAT": self.heartbeat.handle,
             "PING": self.telemetry.handle,
@@ -141,10 +148,14 @@ class MavlinkVehicle:
                 return
             self.remove_link(oldest)
         self.telemetry.add_link(peer, profile, t_s)
-        self._links[peer] = _Link(self.sysid, self.compid, profile, learned)
+        link = _Link(self.sysid, self.compid, profile, learned)
+        if self.signing is not None:
+            self.signing.setup_encoder(link.encoder)
+        self._links[peer] = link
 
     def remove_link(self, peer: Hashable) -> None:
         self._links.pop(peer, None)
+        self._unsigned_text_t.pop(peer, None)
         self.telemetry.remove_link(peer)
 
     # -- time ---------------------------------------------------------------------------
@@ -194,6 +205,11 @@ class MavlinkVehicle:
             self.stats.rx_messages += 1
             if handler is None:
                 continue
+            if self.signing is not None:
+                check = self.signing.verify(msg)
+                if check is not SigCheck.GOOD and needs_signature(msg.get_type()):
+                    out += self._refuse_unsigned(msg, check, t, peer)
+                    continue
             try:
                 out += handler(msg, t, peer)
             except Exception:
@@ -202,6 +218,29 @@ class MavlinkVehicle:
         # Arm or mode changes caused by a command show in a heartbeat right after its ACK.
         out += self.heartbeat.tick_on_change(t)
         return self._encode(out)
+
+    def _refuse_unsigned(
+        self, msg: mav.MAVLink_message, check: SigCheck, t_s: float, peer: Hashable
+    ) -> list[Outgoing]:
+        """A state-changing message without a good signature: never applied, said why."""
+        assert self.signing is not None
+        self.signing.stats.rejected += 1
+        kind = msg.get_type()
+        log.debug("%s from %d/%d refused: %s", kind, msg.get_srcSystem(),
+                  msg.get_srcComponent(), check.value)  # fmt: skip
+        out: list[Outgoing] = []
+        m: Any = msg
+        if kind in ("COMMAND_LONG", "COMMAND_INT") and targets_us(
+            m.target_system, m.target_component, self.sysid, self.compid
+        ):
+            out.append(Outgoing(mav.MAVLink_command_ack_message(
+                m.command, mav.MAV_RESULT_DENIED, 0, 0, msg.get_srcSystem(),
+                msg.get_srcComponent()), peer))  # fmt: skip
+        last = self._unsigned_text_t.get(peer)
+        if last is None or t_s - last >= UNSIGNED_TEXT_INTERVAL_S or t_s < last:
+            self._unsigned_text_t[peer] = t_s
+            out += self.text.outgoing(SEVERITY_WARNING, f"{kind} refused: {check.value}", peer)
+        return out
 
     def tick(self, t_s: float | None = None) -> list[tuple[bytes, Hashable]]:
         t = self._now(t_s)
@@ -220,6 +259,8 @@ class MavlinkVehicle:
                 link = self._links.get(peer)
                 if link is None:
                     continue
+                if self.signing is not None:
+                    self.signing.stamp_encoder(link.encoder)
                 try:
                     frames.append((item.msg.pack(link.encoder), peer))
                 except Exception:
