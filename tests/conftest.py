@@ -14,6 +14,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -23,7 +24,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-START_TIMEOUT_S = 30.0
+START_TIMEOUT_S = 60.0
 STOP_TIMEOUT_S = 5.0
 
 # Base ports of PX4 SITL (and of ``sitl run``); an offset shifts all four.
@@ -134,6 +135,18 @@ class OffsetAllocator:
         pytest.skip("no free UDP port offset on 127.0.0.1")
 
 
+def _child_env() -> dict[str, str]:
+    """The test environment, but with bytecode caching on (in a private prefix).
+
+    With PYTHONDONTWRITEBYTECODE set, every start recompiles scipy and numba from source
+    (about 7 s of CPU); a cache outside the source tree keeps starts near 1-2 s.
+    """
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env.setdefault("PYTHONPYCACHEPREFIX", str(Path(tempfile.gettempdir()) / "quadsim-pycache"))
+    return env
+
+
 def start_sitl(
     port_offset: int,
     *,
@@ -163,6 +176,7 @@ def start_sitl(
     proc = subprocess.Popen(
         cmd,
         cwd=ROOT,
+        env=_child_env(),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
