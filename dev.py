@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parent
 TOOLS = ROOT / ".tools"
 
 COMMANDS = {
-    "demo": ["sitl", "scenario", "hover"],
+    "demo": ["gcs", "demo"],
     "test": ["pytest"],
 }
 

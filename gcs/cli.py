@@ -83,8 +83,30 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def _start_vehicle(gcs_port: int, speed: float, seed: int) -> subprocess.Popen[bytes]:
-    ports = [_free_udp_port() for _ in range(3)]
+# PX4 SITL's ports for instance 0: GCS 14550, API 14540, and the vehicle's own 18570/14580.
+_PX4_PORTS = (14550, 14540, 18570, 14580)
+
+
+def _udp_port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _demo_ports() -> tuple[int, list[int]]:
+    """PX4's ports when all are free, so a MAVSDK script on udpin://0.0.0.0:14540 can join
+    the demo; otherwise free ports (another vehicle or ground station holds them)."""
+    if all(_udp_port_free(p) for p in _PX4_PORTS):
+        return _PX4_PORTS[0], list(_PX4_PORTS[1:])
+    return 0, [_free_udp_port() for _ in range(3)]
+
+
+def _start_vehicle(
+    gcs_port: int, speed: float, seed: int, ports: list[int]
+) -> subprocess.Popen[bytes]:
     cmd = [
         sys.executable, "-m", "sitl.cli", "run", "--speed", str(speed), "--seed", str(seed),
         "--gcs-port", str(gcs_port), "--api-port", str(ports[0]),
@@ -152,8 +174,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.command == "demo":
-            link = UdpLink(parse_endpoint("udpin://127.0.0.1:0"))
-            vehicle = _start_vehicle(link.local_port, args.speed, args.seed)
+            gcs_port, vehicle_ports = _demo_ports()
+            link = UdpLink(parse_endpoint(f"udpin://127.0.0.1:{gcs_port}"))
+            vehicle = _start_vehicle(link.local_port, args.speed, args.seed, vehicle_ports)
+            if gcs_port:
+                print(
+                    f"gcs: PX4 SITL ports; MAVSDK scripts can connect to "
+                    f"udpin://0.0.0.0:{vehicle_ports[0]}",
+                    flush=True,
+                )
             try:
                 return _serve(args, link, vehicle)
             finally:
