@@ -146,22 +146,20 @@ class _PiBank:
         )
 
 
-class IvaRateController:
-    """Paper 000's rate controller: R0, PI R1..R3, L_I, L_IVA, PPM clamp."""
+class _PpmRateController:
+    """What both rate laws share: the PI bank, the decoupling, and the record of
+    what they last commanded. Subclasses define the thrust map and the actuator
+    model they believe in."""
 
-    def __init__(
-        self, airframe: Airframe, gains: RateGains, voltage_compensation: bool = False
-    ) -> None:
+    def __init__(self, airframe: Airframe, gains: RateGains) -> None:
         self.airframe = airframe
         self._bank = _PiBank(gains)
         self._decouple = InputDecoupling(airframe)
-        self._iva = InverseActuator(airframe, voltage_compensation)
         # R0: fraction of the nominal full thrust, so r0 keeps its meaning on any battery.
         self.f_max_motor_n = airframe.max_thrust_n() / 4.0
         self._alloc = airframe.allocation_matrix()
         self.last_u_r: Quad = (0.0, 0.0, 0.0, 0.0)
         self.last_ppm = np.full(4, airframe.theta_c_unit)
-        self._last_v = airframe.nominal_voltage_v
 
     @property
     def gains(self) -> RateGains:
@@ -178,6 +176,33 @@ class IvaRateController:
         self._bank.reset()
         self.last_u_r = (0.0, 0.0, 0.0, 0.0)
         self.last_ppm = np.full(4, self.airframe.theta_c_unit)
+
+    def _believed_forces_n(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _believed_wrench(self) -> np.ndarray:
+        return self._alloc @ self._believed_forces_n()
+
+    @property
+    def last_thrust_n(self) -> float:
+        """Collective thrust the controller's actuator model believes the last PPM produces [N]."""
+        return float(self._believed_wrench()[0])
+
+    @property
+    def last_torque_frd_nm(self) -> np.ndarray:
+        """Body torque the controller's actuator model believes the last PPM produces [N·m]."""
+        return self._believed_wrench()[1:]
+
+
+class IvaRateController(_PpmRateController):
+    """Paper 000's rate controller: R0, PI R1..R3, L_I, L_IVA, PPM clamp."""
+
+    def __init__(
+        self, airframe: Airframe, gains: RateGains, voltage_compensation: bool = False
+    ) -> None:
+        super().__init__(airframe, gains)
+        self._iva = InverseActuator(airframe, voltage_compensation)
+        self._last_v = airframe.nominal_voltage_v
 
     def update(
         self,
@@ -195,53 +220,21 @@ class IvaRateController:
         self._last_v = battery_v
         return ppm
 
-    def _believed_wrench(self) -> np.ndarray:
-        return self._alloc @ self._iva.forces(self.last_ppm, self._last_v)
-
-    @property
-    def last_thrust_n(self) -> float:
-        """Collective thrust the inverse model believes the last PPM produces [N]."""
-        return float(self._believed_wrench()[0])
-
-    @property
-    def last_torque_frd_nm(self) -> np.ndarray:
-        """Body torque the inverse model believes the last PPM produces [N·m]."""
-        return self._believed_wrench()[1:]
+    def _believed_forces_n(self) -> np.ndarray:
+        return self._iva.forces(self.last_ppm, self._last_v)
 
 
-class PidRateController:
+class PidRateController(_PpmRateController):
     """Classical baseline: PID in PPM units through G, H, tuned on the hover tangent."""
 
     def __init__(self, airframe: Airframe, gains: RateGains) -> None:
-        self.airframe = airframe
-        self._bank = _PiBank(gains)
-        self._decouple = InputDecoupling(airframe)
+        super().__init__(airframe, gains)
         self.u_op_unit = airframe.hover_command_unit()
         self.f_op_n = airframe.weight_n / 4.0
         # dF/du at P_op (hover, nominal battery): the only actuator knowledge it has.
         self.slope_n_per_unit = (
             2.0 * airframe.theta_a_n_per_unit2 * (self.u_op_unit - airframe.theta_c_unit)
         )
-        self.f_max_motor_n = airframe.max_thrust_n() / 4.0
-        self._alloc = airframe.allocation_matrix()
-        self.last_u_r: Quad = (0.0, 0.0, 0.0, 0.0)
-        self.last_ppm = np.full(4, airframe.theta_c_unit)
-
-    @property
-    def gains(self) -> RateGains:
-        return self._bank.gains
-
-    @property
-    def pids(self) -> tuple[Pid, Pid, Pid]:
-        return self._bank.pids
-
-    def set_gains(self, gains: RateGains) -> None:
-        self._bank.set_gains(gains)
-
-    def reset(self) -> None:
-        self._bank.reset()
-        self.last_u_r = (0.0, 0.0, 0.0, 0.0)
-        self.last_ppm = np.full(4, self.airframe.theta_c_unit)
 
     def thrust_to_ppm_above_theta_c(self, r0_thrust_01: float) -> float:
         """u_r0' [PPM above θc]: r0 mapped along the hover tangent of F(u)."""
@@ -270,19 +263,8 @@ class PidRateController:
         self.last_ppm = ppm
         return ppm
 
-    def _believed_wrench(self) -> np.ndarray:
-        forces = self.f_op_n + self.slope_n_per_unit * (self.last_ppm - self.u_op_unit)
-        return self._alloc @ forces
-
-    @property
-    def last_thrust_n(self) -> float:
-        """Collective thrust the tangent model believes the last PPM produces [N]."""
-        return float(self._believed_wrench()[0])
-
-    @property
-    def last_torque_frd_nm(self) -> np.ndarray:
-        """Body torque the tangent model believes the last PPM produces [N·m]."""
-        return self._believed_wrench()[1:]
+    def _believed_forces_n(self) -> np.ndarray:
+        return self.f_op_n + self.slope_n_per_unit * (self.last_ppm - self.u_op_unit)
 
 
 class RateLoop:
