@@ -1,10 +1,16 @@
-"""The web view: a thin viser layer over ``GcsClient``.
+"""The web view: a thin viser layer over a ``GcsClient`` or a ``ReplaySource``.
 
 Mirrors viser's split: ``_Scene`` owns the 3D handles (``server.scene``),
 ``_Panels`` the widgets (``server.gui``); both keep their handles and update
 them in place from ``refresh()``, which a view thread calls at 25 Hz (plots
 at 4 Hz). Widget callbacks only call the client's thread-safe API. NED is
 converted to viser's +Z-up world with ``controllers.frames`` and nowhere else.
+
+Both sources offer ``model`` (the ``VehicleModel``), ``lock``, ``now()``,
+``tracking_error_m()``, ``trajectory`` and ``mission_trajectory``. In replay the
+live-only tabs (actions, sticks, trajectory, parameter editing) are not built;
+a Replay tab drives the timeline instead, and the whole flown path (and a
+ghost flight, if given) is drawn.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -21,6 +28,7 @@ from viser import uplot
 from controllers.frames import ned_to_enu, quat_frd_ned_to_flu_enu, quat_to_euler
 from gcs.client import GcsClient
 from gcs.commands import Outcome, Request
+from gcs.replay import SPEED_MAX, SPEED_MIN, ReplaySource
 from gcs.sticks import StickStyle
 from gcs.trajectories import (
     Trajectory,
@@ -37,6 +45,9 @@ PLOT_RATE_HZ = 4.0
 TRAIL_POINTS = 600
 ARM_LENGTH_M = 0.25
 PLOT_WINDOWS_S = {"10 s": 10.0, "30 s": 30.0, "60 s": 60.0}
+PATH_POINTS = 4000
+GHOST_RGB = (255, 140, 0)
+PATH_RGB = (120, 170, 230)
 STICK_HOLD_HZ = 10.0
 STICK_HOLD_DEFLECTION = 0.6
 
@@ -97,11 +108,38 @@ class _Scene:
             "/mission", np.zeros((1, 3)), (240, 200, 40), point_size=0.1
         )
         self.mission.visible = False
+        self.scene = scene
+        self.ghost = None
         self._trail: list[np.ndarray] = []
         self._last_ref: Trajectory | None = None
         self._last_mission: Trajectory | None = None
 
-    def refresh(self, c: GcsClient) -> None:
+    def show_replay(self, source: ReplaySource) -> None:
+        """The whole flown path and, with a ghost, its vehicle and path."""
+        path = source.path_ned_m[:: max(1, len(source.path_ned_m) // PATH_POINTS)]
+        if len(path):
+            self.scene.add_point_cloud("/replay/path", _enu_path(path), PATH_RGB, point_size=0.02)
+        g = source.ghost
+        self.ghost: viser.FrameHandle | None = None
+        if g is not None:
+            gp = g.pos_ned_m[:: max(1, len(g.pos_ned_m) // PATH_POINTS)]
+            if len(gp):
+                self.scene.add_point_cloud("/ghost_path", _enu_path(gp), GHOST_RGB, point_size=0.02)
+            self.ghost = self.scene.add_frame("/ghost", axes_length=0.2, axes_radius=0.008)
+            self.scene.add_box("/ghost/body", GHOST_RGB, (0.14, 0.10, 0.06))
+            self.scene.add_label("/ghost/label", f"ghost {g.name}")
+            self.ghost.visible = False
+
+    def refresh_ghost(self, source: ReplaySource) -> None:
+        if self.ghost is None or source.ghost is None:
+            return
+        p = source.ghost_position_ned_m()
+        self.ghost.visible = p is not None
+        if p is not None:
+            self.ghost.position = _enu(p)
+            self.ghost.wxyz = quat_frd_ned_to_flu_enu(source.ghost.attitude_at(source.now()))
+
+    def refresh(self, c: GcsClient | ReplaySource) -> None:
         m = c.model
         if np.all(np.isfinite(m.pos_ned_m)):
             p = _enu(m.pos_ned_m)
@@ -123,7 +161,10 @@ class _Scene:
         if m.home_ned_m is not None:
             self.home.position = _enu(m.home_ned_m)
         sp = m.setpoint_pos_ned_m
-        self.setpoint.visible = sp is not None and c.trajectory is not None
+        # A replay shows the log's setpoints; live, only a trajectory's.
+        self.setpoint.visible = sp is not None and (
+            c.trajectory is not None or isinstance(c, ReplaySource)
+        )
         if sp is not None:
             self.setpoint.position = _enu(sp)
         ref = c.trajectory.trajectory if c.trajectory is not None else None
@@ -142,6 +183,15 @@ class _Scene:
         self._trail.clear()
 
 
+def _discard(fn: Callable[[], object]) -> Callable[[Any], None]:
+    """A widget callback that runs ``fn`` and drops its result."""
+
+    def cb(_: Any) -> None:
+        fn()
+
+    return cb
+
+
 def _disc_mesh(radius: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
     v = np.vstack(
@@ -152,10 +202,21 @@ def _disc_mesh(radius: float, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 class GcsView:
-    """Serves the ground-station page for one ``GcsClient``."""
+    """Serves the ground-station page for one ``GcsClient`` (live) or ``ReplaySource``."""
 
-    def __init__(self, client: GcsClient, host: str = "127.0.0.1", port: int = 8080) -> None:
-        self.client = client
+    client: GcsClient  # set when live
+    replay: ReplaySource  # set in replay
+
+    def __init__(
+        self, client: GcsClient | ReplaySource, host: str = "127.0.0.1", port: int = 8080
+    ) -> None:
+        self.source = client
+        self.live = isinstance(client, GcsClient)
+        if isinstance(client, GcsClient):
+            self.client = client
+        else:
+            self.replay = client
+        self._generation = -1
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.host = host
         self._syncing = False
@@ -164,6 +225,8 @@ class GcsView:
         self._last_text_s = -math.inf
         self._next_plot_s = 0.0
         self.scene = _Scene(self.server.scene)
+        if not self.live:
+            self.scene.show_replay(self.replay)
         self._build_gui()
         self.server.on_client_connect(self._on_client)
 
@@ -183,6 +246,14 @@ class GcsView:
         self.status = gui.add_markdown("**waiting for vehicle**")
         self.answer = gui.add_markdown("")
         tabs = gui.add_tab_group()
+        if not self.live:
+            with tabs.add_tab("Replay"):
+                self._build_replay(gui)
+            with tabs.add_tab("Plots"):
+                self._build_plots(gui)
+            with tabs.add_tab("Log"):
+                self.log = gui.add_markdown("")
+            return
         with tabs.add_tab("Fly"):
             self._build_actions(gui)
         with tabs.add_tab("Sticks"):
@@ -195,6 +266,63 @@ class GcsView:
             self._build_params(gui)
         with tabs.add_tab("Log"):
             self.log = gui.add_markdown("")
+
+    def _build_replay(self, gui: viser.GuiApi) -> None:
+        src = self.replay
+        tl = src.timeline
+        ghost = ""
+        if src.ghost is not None:
+            ghost = f"  \nghost **{src.ghost.name}** (orange), aligned by {src.ghost_alignment}"
+        self.replay_info = gui.add_markdown(
+            f"**{src.log.path.name}**: {tl.duration_s:.1f} s, {len(tl.times_s)} records, "
+            f"{src.log.corruption_text}; frame = one {src.frame_kind}{ghost}"
+        )
+        self.btn_play = gui.add_button("Play / pause", color="blue")
+        self.speed = gui.add_slider("Speed (×)", SPEED_MIN, SPEED_MAX, 0.1, tl.speed)
+        self.timeline = gui.add_slider(
+            "Time (s)", 0.0, max(tl.duration_s, 0.01), 0.01, tl.cursor_s - tl.start_s
+        )
+        self.btn_rec_back = gui.add_button("◀ record")
+        self.btn_rec_fwd = gui.add_button("record ▶")
+        self.btn_frame_back = gui.add_button("◀ frame")
+        self.btn_frame_fwd = gui.add_button("frame ▶")
+        labels = tuple(f"{i}: {e.label}" for i, e in enumerate(src.events)) or ("(no events)",)
+        self.event_pick = gui.add_dropdown("Events", labels, initial_value=labels[0])
+        self.btn_event = gui.add_button("Go to event")
+        self.follow = gui.add_checkbox("Follow camera", False)
+        controls: tuple[tuple[Any, Callable[[], float]], ...] = (
+            (self.btn_play, src.toggle),
+            (self.btn_rec_back, lambda: src.step_record(-1)),
+            (self.btn_rec_fwd, lambda: src.step_record(1)),
+            (self.btn_frame_back, lambda: src.step_frame(-1)),
+            (self.btn_frame_fwd, lambda: src.step_frame(1)),
+        )
+        for btn, fn in controls:
+            btn.on_click(_discard(fn))
+
+        @self.speed.on_update
+        def _(_: Any) -> None:
+            if not self._syncing:
+                src.set_speed(float(self.speed.value))
+
+        @self.timeline.on_update
+        def _(_: Any) -> None:
+            if not self._syncing:
+                src.seek(tl.start_s + float(self.timeline.value))
+
+        @self.btn_event.on_click
+        def _(_: Any) -> None:
+            if src.events:
+                src.jump_to_event(int(str(self.event_pick.value).split(":")[0]))
+
+    def _refresh_replay(self) -> None:
+        tl = self.replay.timeline
+        self._syncing = True
+        try:
+            self.timeline.value = round(tl.cursor_s - tl.start_s, 2)
+            self.speed.value = tl.speed
+        finally:
+            self._syncing = False
 
     def _show(self, r: Request) -> None:
         def render(req: Request) -> None:
@@ -417,11 +545,14 @@ class GcsView:
         self.p_pos = plot("Position NED (m)", ("n", "e", "d", "n ref", "e ref", "d ref"))
         self.p_motors = plot("Motor commands", ("m1", "m2", "m3", "m4"))
         self.p_batt = plot("Battery (V)", ("V",))
+        self.p_ghost = None
+        if not self.live and self.replay.ghost is not None:
+            self.p_ghost = plot("Position − ghost (m)", ("|Δ|", "Δn", "Δe", "Δd"))
 
     def _refresh_plots(self) -> None:
-        m = self.client.model
+        m = self.source.model
         w = PLOT_WINDOWS_S.get(str(self.plot_window.value), 30.0)
-        t_now = self.client.now()
+        t_now = self.source.now()
 
         def put(handle: Any, series: Any, scale: float = 1.0, cols: int | None = None) -> None:
             t, v = series.arrays(w)
@@ -435,6 +566,14 @@ class GcsView:
         put(self.p_pos, m.series_position)
         put(self.p_motors, m.series_motors)
         put(self.p_batt, m.series_battery, cols=1)
+        if self.p_ghost is not None:
+            src = self.replay
+            t, d = src.ghost_diff_t_s, src.ghost_diff_ned_m
+            keep = (t <= t_now) & (t >= t_now - w)
+            if np.count_nonzero(keep) >= 2:
+                d = d[keep]
+                norm = np.linalg.norm(d, axis=1)
+                self.p_ghost.data = (t[keep] - t_now, norm, d[:, 0], d[:, 1], d[:, 2])
 
     def _build_params(self, gui: viser.GuiApi) -> None:
         c = self.client
@@ -496,10 +635,11 @@ class GcsView:
         client.camera.look_at = (0.0, 0.0, 0.3)
 
     def _status_text(self) -> str:
-        m = self.client.model
+        m = self.source.model
         armed = "**ARMED**" if m.armed else "disarmed"
-        err = self.client.tracking_error_m()
-        return (
+        err = self.source.tracking_error_m()
+        head = "" if self.live else self.replay.status_text + "  \n"
+        return head + (
             f"**{m.connection_text}** · mode **{m.mode}** · {armed} · {m.landed_state}  \n"
             f"battery {_fmt(m.battery_v, 'V')} {_fmt(m.battery_pct, '%', 0)} · "
             f"GPS {m.gps_fix} ({m.gps_sats} sats) · flight {m.flight_time_s:.0f} s · "
@@ -508,39 +648,56 @@ class GcsView:
         )
 
     def refresh(self) -> None:
-        c = self.client
+        c = self.source
         with c.lock:
             status = self._status_text()
+            if not self.live and self.replay.generation != self._generation:
+                # The cursor jumped back: the trail and the message list start over.
+                self._generation = self.replay.generation
+                self.scene.clear_trail()
+                self._last_text_s = -math.inf
             texts = c.model.new_statustexts(self._last_text_s)
-            sticks = (c.sticks.throttle, c.sticks.yaw, c.sticks.pitch, c.sticks.roll)
-            params_changed = len(c.model.params) != len(self._param_names)
+            statustexts = list(c.model.statustexts)[-30:]
             err = c.tracking_error_m()
+            sticks = (0.0, 0.0, 0.0, 0.0)
+            params_changed = False
+            if self.live:
+                k = self.client.sticks
+                sticks = (k.throttle, k.yaw, k.pitch, k.roll)
+                params_changed = len(c.model.params) != len(self._param_names)
             with self.server.atomic():
                 self.scene.refresh(c)
+                if not self.live:
+                    self.scene.refresh_ghost(self.replay)
         self.status.content = status
         if texts:
             self._last_text_s = texts[-1].t_s
-            for s in texts:
+            # A replay skimming at 20x would bury the page in pop-ups: live only.
+            for s in texts if self.live else ():
                 if s.severity <= SEVERITY_WARNING:
                     for client in self.server.get_clients().values():
                         colour = "red" if s.severity < SEVERITY_WARNING else "yellow"
                         client.add_notification(
                             s.severity_name.title(), s.text, color=colour, auto_close_seconds=6.0
                         )
-            lines = [f"`{s.severity_name:<8}` {s.text}" for s in list(c.model.statustexts)[-30:]]
+        if texts or not self.live:
+            lines = [f"`{s.severity_name:<8}` {s.text}" for s in statustexts]
             self.log.content = "  \n".join(reversed(lines))
-        self._syncing = True
-        try:
-            for slider, v in zip(
-                (self.s_throttle, self.s_yaw, self.s_pitch, self.s_roll), sticks, strict=True
-            ):
-                if abs(slider.value - v) > 1e-6:
-                    slider.value = round(v, 2)
-        finally:
-            self._syncing = False
-        self.track_err.content = f"tracking error: {err:.2f} m" if math.isfinite(err) else ""
-        if params_changed:
-            self._refresh_param_list()
+        if self.live:
+            self._syncing = True
+            try:
+                for slider, v in zip(
+                    (self.s_throttle, self.s_yaw, self.s_pitch, self.s_roll), sticks, strict=True
+                ):
+                    if abs(slider.value - v) > 1e-6:
+                        slider.value = round(v, 2)
+            finally:
+                self._syncing = False
+            self.track_err.content = f"tracking error: {err:.2f} m" if math.isfinite(err) else ""
+            if params_changed:
+                self._refresh_param_list()
+        else:
+            self._refresh_replay()
         if self.follow.value:
             p = self.scene.vehicle.position
             for client in self.server.get_clients().values():
@@ -551,6 +708,12 @@ class GcsView:
             self._next_plot_s = now + 1.0 / PLOT_RATE_HZ
             self._refresh_plots()
 
+    def step(self) -> None:
+        """One view tick: in replay, move the cursor first."""
+        if not self.live:
+            self.replay.poll()
+        self.refresh()
+
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name="gcs-view", daemon=True)
         self._thread.start()
@@ -558,7 +721,7 @@ class GcsView:
     def _run(self) -> None:
         while not self._stop.wait(1.0 / VIEW_RATE_HZ):
             try:
-                self.refresh()
+                self.step()
             except Exception as exc:  # keep the page alive; the error goes to the log tab
                 self.log.content = f"view error: {exc!r}"
 
