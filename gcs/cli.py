@@ -2,6 +2,8 @@
 
     gcs [--connect udpin://127.0.0.1:14550] [--host 127.0.0.1] [--port 8080]
     gcs demo [--port 8080] [--speed X]      # starts one ``sitl run`` and connects to it
+    gcs replay FILE.tlog [--ghost B.tlog] [--port 8080] [--host 127.0.0.1]
+    gcs log summary FILE [--json] | gcs log export FILE --csv DIR | gcs log plot FILE --out DIR
 
 Ctrl-C stops everything (the demo's vehicle too) without a traceback.
 """
@@ -20,6 +22,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from gcs.link import LinkError, UdpLink, parse_endpoint
+from gcs.logtools import LogError
 
 DEFAULT_CONNECT = "udpin://127.0.0.1:14550"
 
@@ -74,7 +77,81 @@ def build_parser() -> argparse.ArgumentParser:
     _add_page_options(d, None)
     d.add_argument("--speed", type=_positive, default=1.0, help="simulation speed factor")
     d.add_argument("--seed", type=int, default=0)
+    r = sub.add_parser("replay", help="replay a .tlog in the same web view")
+    r.add_argument("file", type=Path, help="the .tlog to replay")
+    r.add_argument("--ghost", type=Path, help="a second .tlog drawn beside it")
+    r.add_argument("--host", default=argparse.SUPPRESS, help="web page address")
+    r.add_argument("--port", type=_port, default=argparse.SUPPRESS, help="web page port")
+    r.add_argument("--duration", type=_positive, default=argparse.SUPPRESS, help="exit after S s")
+    lg = sub.add_parser("log", help="summarise, export or plot a .tlog")
+    lsub = lg.add_subparsers(dest="log_command", required=True, parser_class=_Parser)
+    ls = lsub.add_parser("summary", help="flight time, distance, modes, rates, tracking error")
+    ls.add_argument("file", type=Path)
+    ls.add_argument("--json", action="store_true", help="one JSON object")
+    le = lsub.add_parser("export", help="one CSV per message type")
+    le.add_argument("file", type=Path)
+    le.add_argument("--csv", type=Path, required=True, metavar="DIR")
+    lp = lsub.add_parser("plot", help="PNG plots")
+    lp.add_argument("file", type=Path)
+    lp.add_argument("--out", type=Path, required=True, metavar="DIR")
     return p
+
+
+def _log_command(args: argparse.Namespace) -> int:
+    from gcs.logtools import export_csv, load_tlog, plot_log, summarize
+
+    log = load_tlog(args.file)
+    if log.corruption_text != "clean":
+        print(f"gcs: {args.file}: {log.corruption_text}", file=sys.stderr)
+    if args.log_command == "summary":
+        s = summarize(log)
+        print(s.to_json() if args.json else s.to_text())
+    elif args.log_command == "export":
+        paths = export_csv(log, args.csv)
+        print(f"gcs: {len(paths)} CSV files in {args.csv}")
+    else:
+        written = plot_log(log, args.out)
+        print(f"gcs: {len(written)} plots in {args.out}: {', '.join(p.name for p in written)}")
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from gcs.logtools import load_tlog
+    from gcs.replay import ReplaySource
+    from gcs.view import GcsView, warn_if_public
+
+    log = load_tlog(args.file)
+    ghost = load_tlog(args.ghost) if args.ghost is not None else None
+    for lg in (log, ghost):
+        if lg is not None and lg.corruption_text != "clean":
+            print(f"gcs: {lg.path}: {lg.corruption_text}", file=sys.stderr)
+    warning = warn_if_public(args.host)
+    if warning:
+        print(warning, file=sys.stderr)
+    source = ReplaySource(log, ghost=ghost)
+    try:
+        view = GcsView(source, host=args.host, port=args.port)
+    except OSError as exc:
+        raise CliError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    view.start()
+    print(
+        f"gcs: replay of {args.file} ({log.duration_s:.1f} s, {len(log.messages)} records) "
+        f"on {view.url}; Ctrl-C to quit",
+        flush=True,
+    )
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    try:
+        while not stop.wait(0.2):
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        view.close()
+    return 0
 
 
 def _free_udp_port() -> int:
@@ -173,6 +250,10 @@ def _serve(args: argparse.Namespace, link: UdpLink, vehicle: subprocess.Popen[by
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
+        if args.command == "log":
+            return _log_command(args)
+        if args.command == "replay":
+            return _replay(args)
         if args.command == "demo":
             gcs_port, vehicle_ports = _demo_ports()
             link = UdpLink(parse_endpoint(f"udpin://127.0.0.1:{gcs_port}"))
@@ -189,7 +270,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 _stop_vehicle(vehicle)
         link = UdpLink(parse_endpoint(args.connect))
         return _serve(args, link, None)
-    except (CliError, LinkError) as exc:
+    except (CliError, LinkError, LogError) as exc:
         print(f"gcs: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
