@@ -14,8 +14,8 @@ Summary definitions:
   * max altitude: max of −z of LOCAL_POSITION_NED (metres above the local
     origin), or of GLOBAL_POSITION_INT.relative_alt when there is no local position;
   * max speed: max of |(vx, vy, vz)| of LOCAL_POSITION_NED;
-  * tracking error: for each LOCAL_POSITION_NED sample with a position setpoint
-    received at most ``SETPOINT_STALE_S`` before it, e_k = ‖p_k − p_sp,k‖₂. The norms
+  * tracking error: for each LOCAL_POSITION_NED sample taken while armed with a
+    position setpoint received at most ``SETPOINT_STALE_S`` before it, e_k = ‖p_k − p_sp,k‖₂. The norms
     are over those N samples: ℓ1 = (1/N)·Σ e_k (mean), ℓ2 = sqrt((1/N)·Σ e_k²)
     (RMS), ℓ∞ = max e_k, all in metres. Setpoints are POSITION_TARGET_LOCAL_NED from
     the vehicle or SET_POSITION_TARGET_LOCAL_NED sent to it, in MAV_FRAME_LOCAL_NED
@@ -258,19 +258,24 @@ class TrackingError:
 
 
 def tracking_error(log: LoadedLog, stale_s: float = SETPOINT_STALE_S) -> TrackingError | None:
-    """Norms of ‖p − p_sp‖ over the position samples that have a fresh setpoint."""
+    """Norms of ‖p − p_sp‖ over the armed position samples that have a fresh setpoint."""
     if not stale_s > 0:
         raise ValueError(f"stale_s must be positive, got {stale_s}")
     sp: np.ndarray | None = None
     sp_t = -math.inf
     errs: list[float] = []
+    armed = False
     for m in log.messages:
+        if _is_vehicle_heartbeat(m.msg) and m.msg.get_srcSystem() == log.vehicle_sysid:
+            armed = bool(m.msg.base_mode & _ARMED)
+            continue
         s = position_setpoint(m.msg, log.vehicle_sysid)
         if s is not None:
             sp, sp_t = s, m.t_s
             continue
         if (
-            sp is not None
+            armed
+            and sp is not None
             and m.msg.get_type() == "LOCAL_POSITION_NED"
             and m.msg.get_srcSystem() == log.vehicle_sysid
             and m.t_s - sp_t <= stale_s
