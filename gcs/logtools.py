@@ -15,11 +15,12 @@ Summary definitions:
     origin), or of GLOBAL_POSITION_INT.relative_alt when there is no local position;
   * max speed: max of |(vx, vy, vz)| of LOCAL_POSITION_NED;
   * tracking error: for each LOCAL_POSITION_NED sample taken while armed with a
-    position setpoint received at most ``SETPOINT_STALE_S`` before it, e_k = ‖p_k − p_sp,k‖₂. The norms
-    are over those N samples: ℓ1 = (1/N)·Σ e_k (mean), ℓ2 = sqrt((1/N)·Σ e_k²)
-    (RMS), ℓ∞ = max e_k, all in metres. Setpoints are POSITION_TARGET_LOCAL_NED from
-    the vehicle or SET_POSITION_TARGET_LOCAL_NED sent to it, in MAV_FRAME_LOCAL_NED
-    with the position bits of type_mask clear.
+    position setpoint received at most ``SETPOINT_STALE_S`` before it,
+    e_k = ‖p_k − p_sp,k‖₂. The norms are over those N samples:
+    ℓ1 = (1/N)·Σ e_k (mean), ℓ2 = sqrt((1/N)·Σ e_k²) (RMS), ℓ∞ = max e_k, in metres.
+    Setpoints: POSITION_TARGET_LOCAL_NED from the vehicle or
+    SET_POSITION_TARGET_LOCAL_NED sent to it, in MAV_FRAME_LOCAL_NED with the
+    position bits of type_mask clear.
 """
 
 from __future__ import annotations
