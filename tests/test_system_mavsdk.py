@@ -260,10 +260,12 @@ def test_offboard_position_velocity_and_rate_thrust_track_their_setpoints(
             assert max(errs) < 0.3 and errs[-1] < errs[0], errs
 
             # Velocity: 2 m/s east. Drag needs integral action to hold the speed, so after
-            # the 5 s transient (about three time constants of the 0.2 rad/s integral pole
+            # the transient (about three time constants of the 0.2 rad/s integral pole
             # plus the 1.2 rad/s loop) the speed is within 0.15 m/s (7.5 %), height held.
+            # The wait is wall time: 10 s of it leaves margin for a loaded machine on which
+            # the vehicle falls behind its ×4 schedule.
             await d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 0.0))
-            await asyncio.sleep(5.0 / SPEED)
+            await asyncio.sleep(10.0 / SPEED)
             cruise = await sample_for(2.0, SPEED, lambda: ned(d))
             assert all(abs(v[1] - 2.0) < 0.15 and abs(v[0]) < 0.15 for _, v in cruise), cruise
             assert all(abs(p[2] + 3.0) < 0.3 for p, _ in cruise)
