@@ -135,7 +135,13 @@ def load_tlog(path: Path | str) -> LoadedLog:
             continue
         if sysid is None and _is_vehicle_heartbeat(msg):
             sysid = msg.get_srcSystem()
-        messages.append(LogMessage(rec.t_unix_s - t0, rec.link_id, msg))
+        # Times never decrease: the low two bits carry the link id (a sent frame may
+        # be stamped 3 µs after the received one that follows it) and a recorder's
+        # clock can step back; such a record is placed with its predecessor.
+        t_s = rec.t_unix_s - t0
+        if messages and t_s < messages[-1].t_s:
+            t_s = messages[-1].t_s
+        messages.append(LogMessage(t_s, rec.link_id, msg))
     if not messages:
         raise LogError(
             f"{p}: no MAVLink records found ({reader.skipped_bytes} bytes of something else); "

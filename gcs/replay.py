@@ -247,7 +247,7 @@ class ReplaySource:
         self.lock = threading.RLock()
         self._plot_window_s = plot_window_s
         self._msgs = [m.msg for m in log.messages]
-        self._times = [m.t_s for m in log.messages]
+        self._times = [m.t_s for m in log.messages]  # non-decreasing (load_tlog)
         frame_kind = next(
             (k for k in FRAME_TYPES if any(m.get_type() == k for m in self._msgs)), None
         )
