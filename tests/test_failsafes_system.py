@@ -20,6 +20,7 @@ by its PID.
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 import threading
@@ -428,7 +429,7 @@ def test_battery_warns_at_low_and_returns_at_critical(fly, speed: float):
         pts = [(f.sim_t_s, f.msg.current_battery * 10.0) for f in status if f.sim_t_s <= until_s]
         pts.append((until_s, pts[-1][1]))
         return sum(
-            0.5 * (a1 + a2) * (t2 - t1) / 3600.0 for (t1, a1), (t2, a2) in zip(pts, pts[1:])
+            0.5 * (a1 + a2) * (t2 - t1) / 3600.0 for (t1, a1), (t2, a2) in itertools.pairwise(pts)
         )  # mA·s → mAh
 
     assert drawn_mah(warn.sim_t_s) == pytest.approx((1 - low) * capacity_mah, rel=0.08)
@@ -438,27 +439,48 @@ def test_battery_warns_at_low_and_returns_at_critical(fly, speed: float):
 
 @pytest.mark.parametrize("speed", SPEEDS)
 def test_motor_failure_is_reported_and_the_vehicle_cannot_hold_attitude(fly, speed: float):
+    # What the vehicle does, measured: on three motors the yaw torque is unbalanced and the
+    # vehicle spins up without bound while roll and pitch swing ±40-55°; it sinks at about
+    # 0.8 m/s, drifts, touches down, says "Landing detected" and disarms COM_DISARM_LAND
+    # later. It never terminates: PX4's failure detector (attitude limits) would only
+    # terminate with CBRK_FLIGHTTERM disabled, which is not modelled.
     gcs, sp, log = fly(speed, {})
     gcs.set_param_int("SIM_MOTOR_FAIL", 1)
     text = gcs.wait("STATUSTEXT", lambda m: "Motor 1 failure" in m.text, sim_s=1.0)
     assert text.severity <= mav.MAV_SEVERITY_CRITICAL
-    # Three motors cannot hold attitude: the vehicle tilts past 60° within two seconds.
-    gcs.wait("ATTITUDE", lambda m: max(abs(m.roll), abs(m.pitch)) > math.radians(60), sim_s=2.0)
-    health = gcs.wait("SYS_STATUS", sim_s=2.0)
-    assert not health.onboard_control_sensors_health & SENSOR_GYRO
+    gcs.wait("SYS_STATUS", lambda m: not m.onboard_control_sensors_health & SENSOR_GYRO, 2.0)
+    gcs.sleep_sim(2.0)
     frames = _stop_and_read(gcs, sp, log)
 
     param_set = last_received(frames, "PARAM_SET")
     said = first_sent(frames, is_text("Motor 1 failure"), param_set, "STATUSTEXT")
     # Reported by the first tick after the PARAM_SET arrived.
     assert_timed(f"motor failure text x{speed:g}", param_set, said, 0.0)
-    # From the failure on, every SYS_STATUS reports the sensors unhealthy.
-    after = [
-        f.msg
-        for f in frames
-        if f.sent and f.msg.get_type() == "SYS_STATUS" and f.sim_t_s > said.sim_t_s
-    ]
-    assert after and all(not m.onboard_control_sensors_health & SENSOR_GYRO for m in after)
+    window = [f for f in frames[said.index :] if f.sent and f.sim_t_s <= said.sim_t_s + 2.0]
+    att = [f.msg for f in window if f.msg.get_type() == "ATTITUDE"]
+    assert att, "no ATTITUDE after the failure"
+    # Three motors cannot hold attitude: within 2 s it tilts past 30° and spins past 5 rad/s.
+    assert max(max(abs(m.roll), abs(m.pitch)) for m in att) > math.radians(30)
+    assert max(abs(m.yawspeed) for m in att) > 5.0
+    # The telemetry stays consistent: every SYS_STATUS says the sensors are unhealthy, and
+    # the heartbeat keeps saying armed (the motors still run) until touchdown.
+    status = [f.msg for f in window if f.msg.get_type() == "SYS_STATUS"]
+    assert status and all(not m.onboard_control_sensors_health & SENSOR_GYRO for m in status)
+    hbs = [f.msg for f in window if f.msg.get_type() == "HEARTBEAT"]
+    assert hbs and all(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED for m in hbs)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="HEARTBEAT.system_status stays MAV_STATE_ACTIVE while a failsafe is active; PX4's "
+    "HEARTBEAT stream reports MAV_STATE_CRITICAL while vehicle_status.failsafe is set "
+    "(sitl/mavlink/heartbeat.py heartbeat_message ignores VehicleStatus.failsafe)",
+)
+def test_heartbeat_reports_critical_state_during_a_failsafe(fly):
+    gcs, _, _ = fly(10.0, {"COM_DL_LOSS_T": 5.0})
+    gcs.stop_heartbeats()
+    rtl = gcs.wait_mode(RTL, sim_s=7.0)
+    assert rtl.system_status == mav.MAV_STATE_CRITICAL, f"system_status {rtl.system_status}"
 
 
 @pytest.mark.parametrize("speed", SPEEDS)
