@@ -170,15 +170,7 @@ CASES: list[Any] = [
     # -- setpoints: NaN / inf / huge -----------------------------------------------------
     Case("position setpoint NaN", (sp_local(NAN, 0, -2),), statustext()),
     Case("position setpoint inf", (sp_local(0, INF, -2),), statustext()),
-    pytest.param(
-        Case("position setpoint 1e30 m", (sp_local(1e30, 0, -2),), statustext()),
-        marks=pytest.mark.xfail(
-            strict=True,
-            reason="finite but absurd positions are accepted: offboard.py checks only "
-            "NaN/inf; needs a magnitude bound (see docs/security.md)",
-        ),
-        id="position setpoint 1e30 m",
-    ),
+    Case("position setpoint 1e30 m", (sp_local(1e30, 0, -2),), statustext()),
     Case(
         "attitude setpoint NaN quaternion",
         (mav.MAVLink_set_attitude_target_message(0, 1, 1, 7, [NAN, 0, 0, 0], 0, 0, 0, 0.5),),

@@ -66,7 +66,21 @@ def _yaw_rotation(yaw_rad: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _vec(values: tuple[float, float, float], ignore_bits: tuple[int, int, int], mask: int):
+# Finite but absurd values are refused too: a 1e30 m target would send the vehicle off at
+# its speed limit. The bounds are far outside any flight a local frame can describe.
+POS_LIMIT_M = 1.0e5
+VEL_LIMIT_M_S = 100.0
+ACC_LIMIT_M_S2 = 100.0
+RATE_LIMIT_RAD_S = 50.0
+
+
+def _vec(
+    values: tuple[float, float, float],
+    ignore_bits: tuple[int, int, int],
+    mask: int,
+    limit: float,
+    what: str,
+):
     """The used components (NaN where ignored), or None when all three are ignored."""
     used = [not (mask & b) for b in ignore_bits]
     if not any(used):
@@ -74,6 +88,8 @@ def _vec(values: tuple[float, float, float], ignore_bits: tuple[int, int, int], 
     for v, u in zip(values, used, strict=True):
         if u and not math.isfinite(v):
             raise SetpointRejected("a field the type mask uses is NaN or infinite")
+        if u and abs(v) > limit:
+            raise SetpointRejected(f"{what} {v:g} beyond ±{limit:g}")
     return np.array([float(v) if u else math.nan for v, u in zip(values, used, strict=True)])
 
 
@@ -93,9 +109,17 @@ def trajectory_from_local(msg: Msg, status: VehicleStatus) -> TrajectorySetpoint
     mask = int(msg.type_mask)
     if mask & FORCE_SET:
         raise SetpointRejected("force setpoints (type_mask bit 512) are not supported")
-    pos = _vec((msg.x, msg.y, msg.z), (IGNORE_X, IGNORE_Y, IGNORE_Z), mask)
-    vel = _vec((msg.vx, msg.vy, msg.vz), (IGNORE_VX, IGNORE_VY, IGNORE_VZ), mask)
-    acc = _vec((msg.afx, msg.afy, msg.afz), (IGNORE_AX, IGNORE_AY, IGNORE_AZ), mask)
+    pos = _vec((msg.x, msg.y, msg.z), (IGNORE_X, IGNORE_Y, IGNORE_Z), mask, POS_LIMIT_M, "position")
+    vel = _vec(
+        (msg.vx, msg.vy, msg.vz), (IGNORE_VX, IGNORE_VY, IGNORE_VZ), mask, VEL_LIMIT_M_S, "velocity"
+    )
+    acc = _vec(
+        (msg.afx, msg.afy, msg.afz),
+        (IGNORE_AX, IGNORE_AY, IGNORE_AZ),
+        mask,
+        ACC_LIMIT_M_S2,
+        "acceleration",
+    )
     yaw_rad, yaw_rate = _yaw_fields(mask, msg.yaw, msg.yaw_rate)
     body, offset = _LOCAL_FRAMES[frame]
     if body:
@@ -131,8 +155,16 @@ def trajectory_from_global(msg: Msg, status: VehicleStatus) -> TrajectorySetpoin
         alt_amsl = float(msg.alt) + (home.alt_amsl_m if frame in _GLOBAL_RELATIVE else 0.0)
         pos = units.geodetic_to_ned(lat, lon, alt_amsl, home.lat_deg, home.lon_deg,
                                     home.alt_amsl_m)  # fmt: skip
-    vel = _vec((msg.vx, msg.vy, msg.vz), (IGNORE_VX, IGNORE_VY, IGNORE_VZ), mask)
-    acc = _vec((msg.afx, msg.afy, msg.afz), (IGNORE_AX, IGNORE_AY, IGNORE_AZ), mask)
+    vel = _vec(
+        (msg.vx, msg.vy, msg.vz), (IGNORE_VX, IGNORE_VY, IGNORE_VZ), mask, VEL_LIMIT_M_S, "velocity"
+    )
+    acc = _vec(
+        (msg.afx, msg.afy, msg.afz),
+        (IGNORE_AX, IGNORE_AY, IGNORE_AZ),
+        mask,
+        ACC_LIMIT_M_S2,
+        "acceleration",
+    )
     yaw_rad, yaw_rate = _yaw_fields(mask, msg.yaw, msg.yaw_rate)
     return _trajectory(pos, vel, acc, yaw_rad, yaw_rate)
 
@@ -174,6 +206,8 @@ def attitude_from_target(msg: Msg) -> AttitudeSetpoint | RateSetpoint:
         raise SetpointRejected("SET_ATTITUDE_TARGET ignores both attitude and body rates")
     if not all(math.isfinite(v) for v in rates):
         raise SetpointRejected("a body rate is NaN or infinite")
+    if any(abs(v) > RATE_LIMIT_RAD_S for v in rates):
+        raise SetpointRejected(f"a body rate is beyond ±{RATE_LIMIT_RAD_S:g} rad/s")
     return RateSetpoint(thrust_01=thrust_01, rate_frd_rad_s=np.array(rates))
 
 
