@@ -101,7 +101,7 @@ def write_flight(
         if flying:
             sp = p - np.array(track_err_ned_m)
             msg = mavlink.MAVLink_set_position_target_local_ned_message(
-                int(t * 1000), 1, 1, 1, 0b110111111000, *sp, 0, 0, 0, 0, 0, 0, 0, 0
+                int(t * 1000), 1, 1, 1, 0b110111111000, sp[0], sp[1], sp[2], 0, 0, 0, 0, 0, 0, 0, 0
             )
             out.append((t, LINK_SENT, bytes(msg.pack(gcs))))
         tau = t - arm_s
