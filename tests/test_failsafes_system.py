@@ -470,12 +470,6 @@ def test_motor_failure_is_reported_and_the_vehicle_cannot_hold_attitude(fly, spe
     assert hbs and all(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED for m in hbs)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="HEARTBEAT.system_status stays MAV_STATE_ACTIVE while a failsafe is active; PX4's "
-    "HEARTBEAT stream reports MAV_STATE_CRITICAL while vehicle_status.failsafe is set "
-    "(sitl/mavlink/heartbeat.py heartbeat_message ignores VehicleStatus.failsafe)",
-)
 def test_heartbeat_reports_critical_state_during_a_failsafe(fly):
     gcs, _, _ = fly(10.0, {"COM_DL_LOSS_T": 5.0})
     gcs.stop_heartbeats()

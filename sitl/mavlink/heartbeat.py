@@ -38,13 +38,20 @@ def base_mode(armed: bool, mode: FlightMode) -> int:
     return flags
 
 
+def system_state(status: VehicleStatus) -> int:
+    # PX4 reports CRITICAL while a failsafe is active, so a ground station can flag it.
+    if status.failsafe:
+        return mav.MAV_STATE_CRITICAL
+    return mav.MAV_STATE_ACTIVE if status.armed else mav.MAV_STATE_STANDBY
+
+
 def heartbeat_message(status: VehicleStatus) -> mav.MAVLink_heartbeat_message:
     return mav.MAVLink_heartbeat_message(
         mav.MAV_TYPE_QUADROTOR,
         mav.MAV_AUTOPILOT_PX4,
         base_mode(status.armed, status.mode),
         status.mode.custom_mode,
-        mav.MAV_STATE_ACTIVE if status.armed else mav.MAV_STATE_STANDBY,
+        system_state(status),
         3,  # mavlink_version field: 3 for MAVLink 1.0+ (both wire versions)
     )
 
