@@ -120,7 +120,6 @@ def test_arm_takeoff_stick_and_helix_from_the_page(
     assert client.wait_for(lambda: model.armed, 10), (
         "Arm did not arm",
         [(r.label, r.outcome, r.reason) for r in client.requests],
-        model.statustext[-5:] if hasattr(model, "statustext") else None,
     )
 
     browser.set(view.takeoff_alt, 3.0)
