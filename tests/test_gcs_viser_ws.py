@@ -1,4 +1,4 @@
-"""The page's controls, driven through viser's own WebSocket protocol, fly the real SITL.
+"""The page's controls, from two tabs, over viser's WebSocket protocol, fly the real SITL.
 
 A test client speaks the browser's side of the protocol: subprotocol
 ``viser-v<version>``, then a ``ViewerCameraMessage`` (viser counts a client as
@@ -143,11 +143,17 @@ def test_arm_takeoff_stick_and_helix_from_the_page(
     drift_east = abs(model.pos_ned_m[1] - start[1])
     assert drift_east < 0.5
 
-    before_helix = model.pos_ned_m.copy()
-    browser.set(view.traj_kind, "helix")
-    browser.set(view.h_radius, 2.0)
-    browser.set(view.h_turns, 1.0)
-    browser.press(view.btn_fly)
+    # A second tab, opened mid-flight, flies the helix while the first stays connected.
+    second = BrowserStandIn(view.port)
+    try:
+        assert client.wait_for(lambda: second.frames > 0, 20), "the second tab got nothing"
+        before_helix = model.pos_ned_m.copy()
+        second.set(view.traj_kind, "helix")
+        second.set(view.h_radius, 2.0)
+        second.set(view.h_turns, 1.0)
+        second.press(view.btn_fly)
+    finally:
+        second.close()
     assert client.wait_for(lambda: model.mode == "OFFBOARD", 15), model.mode
     # On the helix: it moves away from where it was, and (once it has joined the
     # reference from where the stick left it) tracks it closely.
