@@ -3,6 +3,8 @@
     gcs [--connect udpin://127.0.0.1:14550] [--host 127.0.0.1] [--port 8080]
     gcs demo [--port 8080] [--speed X]      # starts one ``sitl run`` and connects to it
     gcs replay FILE.tlog [--ghost B.tlog] [--port 8080] [--host 127.0.0.1]
+    gcs ... --signing-key FILE              # sign every frame (the demo's vehicle gets FILE)
+    gcs ... --token TOKEN | --token-file FILE  # the page needs a token (also env GCS_TOKEN)
     gcs log summary FILE [--json] | gcs log export FILE --csv DIR | gcs log plot FILE --out DIR
 
 Ctrl-C stops everything (the demo's vehicle too) without a traceback.
@@ -19,10 +21,17 @@ import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
+from gcs.access import TOKEN_ENV, TokenError, TokenProxy, resolve_token
 from gcs.link import LinkError, UdpLink, parse_endpoint
 from gcs.logtools import LogError
+from gcs.signing import GcsSigning, SigningKeyError
+
+if TYPE_CHECKING:
+    from gcs.client import GcsClient
+    from gcs.replay import ReplaySource
+    from gcs.view import GcsView
 
 DEFAULT_CONNECT = "udpin://127.0.0.1:14550"
 
@@ -65,16 +74,37 @@ def _add_page_options(p: argparse.ArgumentParser, defaults: argparse.Namespace |
     p.add_argument("--logs", type=Path, default=d(Path("logs")), help="tlog folder (default logs/)")
     p.add_argument("--no-log", action="store_true", default=d(False), help="do not write a tlog")
     p.add_argument("--duration", type=_positive, default=d(None), help="exit after S seconds")
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        default=d(None),
+        help="MAVLink 2 signing key (32 raw bytes or 64 hex digits): sign every frame sent",
+    )
+
+
+def _add_token_options(p: argparse.ArgumentParser, defaults: argparse.Namespace | None) -> None:
+    def d(value: object) -> object:
+        return value if defaults is not None else argparse.SUPPRESS
+
+    p.add_argument(
+        "--token", default=d(None), help=f"the page needs this access token (or env {TOKEN_ENV})"
+    )
+    p.add_argument(
+        "--token-file", type=Path, metavar="FILE", default=d(None), help="read the token from FILE"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="gcs", description="Ground station for PX4-like vehicles (web view)")
     p.add_argument("--connect", default=DEFAULT_CONNECT, help=f"default {DEFAULT_CONNECT}")
     _add_page_options(p, argparse.Namespace())
+    _add_token_options(p, argparse.Namespace())
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
     d = sub.add_parser("demo", help="start one simulated vehicle and fly it from the page")
     # Accept the page options after "demo" too, without overwriting ones given before it.
     _add_page_options(d, None)
+    _add_token_options(d, None)
     d.add_argument("--speed", type=_positive, default=1.0, help="simulation speed factor")
     d.add_argument("--seed", type=int, default=0)
     r = sub.add_parser("replay", help="replay a .tlog in the same web view")
@@ -83,6 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--host", default=argparse.SUPPRESS, help="web page address")
     r.add_argument("--port", type=_port, default=argparse.SUPPRESS, help="web page port")
     r.add_argument("--duration", type=_positive, default=argparse.SUPPRESS, help="exit after S s")
+    _add_token_options(r, None)
     lg = sub.add_parser("log", help="summarise, export or plot a .tlog")
     lsub = lg.add_subparsers(dest="log_command", required=True, parser_class=_Parser)
     ls = lsub.add_parser("summary", help="flight time, distance, modes, rates, tracking error")
@@ -115,24 +146,57 @@ def _log_command(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Page:
+    """The view, and the token proxy in front of it when the page needs a token."""
+
+    def __init__(self, source: GcsClient | ReplaySource, args: argparse.Namespace) -> None:
+        from gcs.view import GcsView, warn_if_public
+
+        token: str | None = args.token_value
+        warning = warn_if_public(args.host, token is not None)
+        if warning:
+            print(warning, file=sys.stderr)
+        where = f"{args.host}:{args.port}"
+        try:
+            if token is None:
+                self.view: GcsView = GcsView(source, host=args.host, port=args.port)
+                self.proxy: TokenProxy | None = None
+                return
+            # viser itself stays on loopback; only the proxy faces the network.
+            self.view = GcsView(source, host="127.0.0.1", port=0)
+        except OSError as exc:
+            raise CliError(f"cannot serve on {where}: {exc.strerror or exc}") from None
+        self.proxy = TokenProxy(token, self.view.port, host=args.host, port=args.port)
+        try:
+            self.proxy.start()
+        except OSError as exc:
+            self.view.close()
+            raise CliError(f"cannot serve on {where}: {exc.strerror or exc}") from None
+
+    @property
+    def url(self) -> str:
+        return self.view.url if self.proxy is None else self.proxy.url(with_token=True)
+
+    def start(self) -> None:
+        self.view.start()
+
+    def close(self) -> None:
+        if self.proxy is not None:
+            self.proxy.close()
+        self.view.close()
+
+
 def _replay(args: argparse.Namespace) -> int:
     from gcs.logtools import load_tlog
     from gcs.replay import ReplaySource
-    from gcs.view import GcsView, warn_if_public
 
     log = load_tlog(args.file)
     ghost = load_tlog(args.ghost) if args.ghost is not None else None
     for lg in (log, ghost):
         if lg is not None and lg.corruption_text != "clean":
             print(f"gcs: {lg.path}: {lg.corruption_text}", file=sys.stderr)
-    warning = warn_if_public(args.host)
-    if warning:
-        print(warning, file=sys.stderr)
     source = ReplaySource(log, ghost=ghost)
-    try:
-        view = GcsView(source, host=args.host, port=args.port)
-    except OSError as exc:
-        raise CliError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
+    view = _Page(source, args)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -182,13 +246,15 @@ def _demo_ports() -> tuple[int, list[int]]:
 
 
 def _start_vehicle(
-    gcs_port: int, speed: float, seed: int, ports: list[int]
+    gcs_port: int, speed: float, seed: int, ports: list[int], signing_key: Path | None = None
 ) -> subprocess.Popen[bytes]:
     cmd = [
         sys.executable, "-m", "sitl.cli", "run", "--speed", str(speed), "--seed", str(seed),
         "--gcs-port", str(gcs_port), "--api-port", str(ports[0]),
         "--listen-port", str(ports[1]), "--api-listen-port", str(ports[2]),
     ]  # fmt: skip
+    if signing_key is not None:
+        cmd += ["--signing-key", str(signing_key)]
     # Own process group: the terminal's Ctrl-C reaches us only, and we stop the child.
     return subprocess.Popen(cmd, start_new_session=True)
 
@@ -207,18 +273,14 @@ def _stop_vehicle(proc: subprocess.Popen[bytes]) -> None:
 def _serve(args: argparse.Namespace, link: UdpLink, vehicle: subprocess.Popen[bytes] | None) -> int:
     from gcs.client import GcsClient
     from gcs.tlog import ConnectionLog
-    from gcs.view import GcsView, warn_if_public
 
-    warning = warn_if_public(args.host)
-    if warning:
-        print(warning, file=sys.stderr)
     log = None if args.no_log else ConnectionLog(args.logs, time.time)
     client = GcsClient(link, log=log)
     try:
-        view = GcsView(client, host=args.host, port=args.port)
-    except OSError as exc:
+        view = _Page(client, args)
+    except CliError:
         client.close()
-        raise CliError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
+        raise
     stop = threading.Event()
     # Handled explicitly: a shell that starts us in the background ignores SIGINT,
     # and Ctrl-C must still stop the page, the link and the demo's vehicle.
@@ -226,7 +288,11 @@ def _serve(args: argparse.Namespace, link: UdpLink, vehicle: subprocess.Popen[by
         signal.signal(sig, lambda *_: stop.set())
     client.start()
     view.start()
-    print(f"gcs: {view.url}  (vehicle link {link.description}; Ctrl-C to quit)", flush=True)
+    signed = "signed" if link.signing is not None else "unsigned"
+    print(
+        f"gcs: {view.url}  (vehicle link {link.description}, {signed}; Ctrl-C to quit)",
+        flush=True,
+    )
     deadline = None if args.duration is None else time.monotonic() + args.duration
     try:
         while not stop.wait(0.2):
@@ -252,12 +318,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         if args.command == "log":
             return _log_command(args)
+        # Both checked before anything starts: a bad key or token is one line, exit 2.
+        args.token_value = resolve_token(args.token, args.token_file)
         if args.command == "replay":
             return _replay(args)
+        signing = None if args.signing_key is None else GcsSigning.from_file(args.signing_key)
         if args.command == "demo":
             gcs_port, vehicle_ports = _demo_ports()
-            link = UdpLink(parse_endpoint(f"udpin://127.0.0.1:{gcs_port}"))
-            vehicle = _start_vehicle(link.local_port, args.speed, args.seed, vehicle_ports)
+            link = UdpLink(parse_endpoint(f"udpin://127.0.0.1:{gcs_port}"), signing=signing)
+            vehicle = _start_vehicle(
+                link.local_port, args.speed, args.seed, vehicle_ports, args.signing_key
+            )
             if gcs_port:
                 print(
                     f"gcs: PX4 SITL ports; MAVSDK scripts can connect to "
@@ -268,9 +339,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return _serve(args, link, vehicle)
             finally:
                 _stop_vehicle(vehicle)
-        link = UdpLink(parse_endpoint(args.connect))
+        link = UdpLink(parse_endpoint(args.connect), signing=signing)
         return _serve(args, link, None)
-    except (CliError, LinkError, LogError) as exc:
+    except (CliError, LinkError, LogError, SigningKeyError, TokenError) as exc:
         print(f"gcs: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

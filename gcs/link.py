@@ -20,6 +20,7 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from gcs.signing import GcsSigning
 from gcs.tlog import LINK_RECEIVED, LINK_SENT
 
 GCS_SYSID = 255
@@ -92,10 +93,13 @@ class _CodecLink:
 
     description = "link"
 
-    def __init__(self, tlog: FrameLog | None = None) -> None:
+    def __init__(self, tlog: FrameLog | None = None, signing: GcsSigning | None = None) -> None:
         self.tlog = tlog
         self._mav = mavlink.MAVLink(_Sink(self._write_frame), GCS_SYSID, GCS_COMPID)
         self._mav.robust_parsing = True
+        self.signing = signing
+        if signing is not None:
+            signing.setup(self._mav)
         self._next_heartbeat_s: float | None = None
         self.frames_received = 0
         self.frames_sent = 0
@@ -112,6 +116,8 @@ class _CodecLink:
                 self.tlog.write(frame, LINK_SENT)
 
     def send(self, msg: Msg) -> None:
+        if self.signing is not None:
+            self.signing.stamp(self._mav)
         self._mav.send(msg)
 
     def _decode(self, data: bytes) -> list[Msg]:
@@ -121,6 +127,8 @@ class _CodecLink:
                 self.bad_frames += 1
                 continue
             self.frames_received += 1
+            if self.signing is not None:
+                self.signing.classify(bytes(msg.get_msgbuf()))
             if self.tlog is not None:
                 self.tlog.write(bytes(msg.get_msgbuf()), LINK_RECEIVED)
             out.append(msg)
@@ -155,8 +163,13 @@ class UdpLink(_CodecLink):
     """One UDP socket. ``udpin`` binds and answers whoever last sent to it (as
     QGroundControl does on 14550); ``udpout`` sends to a fixed address."""
 
-    def __init__(self, endpoint: Endpoint | str, tlog: FrameLog | None = None) -> None:
-        super().__init__(tlog)
+    def __init__(
+        self,
+        endpoint: Endpoint | str,
+        tlog: FrameLog | None = None,
+        signing: GcsSigning | None = None,
+    ) -> None:
+        super().__init__(tlog, signing)
         self.endpoint = parse_endpoint(endpoint) if isinstance(endpoint, str) else endpoint
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._peer: tuple[str, int] | None = None
@@ -226,8 +239,13 @@ class FakeLink(_CodecLink):
 
     description = "fake://vehicle"
 
-    def __init__(self, tlog: FrameLog | None = None, vehicle_sysid: int = 1) -> None:
-        super().__init__(tlog)
+    def __init__(
+        self,
+        tlog: FrameLog | None = None,
+        vehicle_sysid: int = 1,
+        signing: GcsSigning | None = None,
+    ) -> None:
+        super().__init__(tlog, signing)
         self._vehicle = mavlink.MAVLink(_Sink(self._queue_incoming), vehicle_sysid, 1)
         self._sent_parser = mavlink.MAVLink(None)
         self._incoming: list[bytes] = []
@@ -264,5 +282,7 @@ class FakeLink(_CodecLink):
         self.sent.clear()
 
 
-def open_link(text: str, tlog: FrameLog | None = None) -> UdpLink:
-    return UdpLink(parse_endpoint(text), tlog)
+def open_link(
+    text: str, tlog: FrameLog | None = None, signing: GcsSigning | None = None
+) -> UdpLink:
+    return UdpLink(parse_endpoint(text), tlog, signing)

@@ -64,10 +64,17 @@ def _fmt(x: float, unit: str, digits: int = 1) -> str:
     return "–" if not math.isfinite(x) else f"{x:.{digits}f} {unit}"
 
 
-def warn_if_public(host: str) -> str | None:
+def warn_if_public(host: str, token: bool = False) -> str | None:
     if host in ("0.0.0.0", "::", ""):
+        where = host or "all interfaces"
+        if token:
+            # The token keeps strangers off the page, but plain HTTP shows it to the network.
+            return (
+                f"warning: the ground station listens on {where}: the page needs the token, "
+                "but HTTP is unencrypted, so anyone who can watch the network can read it"
+            )
         return (
-            f"warning: the ground station listens on {host or 'all interfaces'}: anyone on "
+            f"warning: the ground station listens on {where}: anyone on "
             "the network can fly the vehicle; use --host 127.0.0.1 unless you mean it"
         )
     return None
