@@ -192,38 +192,87 @@ def measure_link(seconds: float) -> None:
 
 
 def measure_jitter(seconds: float) -> None:
+    """In-process runner at 1x: tick lateness against the pacer's schedule, and
+    command-to-actuator latency (datagram received -> the tick that applies it done)."""
+    from pymavlink.dialects.v20 import common as mav
+
     from sitl.clock import Pacer
     from sitl.mavlink.transport import UdpPorts, UdpTransport
     from sitl.runner import VehicleRunner
     from sitl.vehicle import SitlVehicle
 
     vehicle = SitlVehicle()
-    transport = UdpTransport(UdpPorts(port_offset=_free_offset())).open()
+    ports = UdpPorts(port_offset=_free_offset())
+    transport = UdpTransport(ports).open()
+    pacer = Pacer(1.0)
     stamps: list[float] = []
-    step = vehicle.step
+    lateness: list[float] = []
+    pending: list[float] = []
+    latencies: list[float] = []
+    step, receive = vehicle.step, vehicle.receive
 
     def stamped_step() -> None:
-        stamps.append(time.perf_counter())
+        t0 = time.perf_counter()
+        stamps.append(t0)
+        lateness.append(pacer.lag_s(vehicle.t_s))
         step()
+        done = time.perf_counter()
+        latencies.extend(done - t for t in pending)
+        pending.clear()
+
+    def stamped_receive(datagram: bytes, peer):  # type: ignore[no-untyped-def]
+        if datagram != b"":
+            pending.append(time.perf_counter())
+        return receive(datagram, peer)
 
     vehicle.step = stamped_step  # type: ignore[method-assign]
-    runner = VehicleRunner(vehicle, transport, Pacer(1.0))
+    vehicle.receive = stamped_receive  # type: ignore[method-assign]
+    runner = VehicleRunner(vehicle, transport, pacer)
     stop = threading.Event()
+
+    def sender() -> None:
+        # An offboard client streaming body rates + thrust at 50 Hz to the API link.
+        enc = mav.MAVLink(None, srcSystem=245, srcComponent=190)
+        import socket as _socket
+
+        sock = _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM)
+        try:
+            while not stop.wait(0.02):
+                msg = enc.set_attitude_target_encode(0, 1, 1, 128, [1, 0, 0, 0], 0, 0, 0.1, 0.4)
+                sock.sendto(msg.pack(enc), ports.api_local)
+        finally:
+            sock.close()
+
     timer = threading.Timer(seconds, stop.set)
+    feeder = threading.Thread(target=sender, daemon=True)
     timer.start()
+    feeder.start()
     try:
         runner.run(stop=stop)
     finally:
         timer.cancel()
+        stop.set()
+        feeder.join(2)
         transport.close()
     deltas_ms = np.diff(stamps[50:]) * 1e3  # skip the first ticks (warm-up)
     jitter = np.abs(deltas_ms - TICK_S * 1e3)
+    late_ms = np.array(lateness[50:]) * 1e3
+    lat_ms = np.array(latencies) * 1e3
     print(
         f"\ncontrol-loop tick (in-process runner, 1x, {len(deltas_ms)} ticks): "
-        f"delta mean {deltas_ms.mean():.3f} ms, jitter p50 {np.percentile(jitter, 50):.3f} ms, "
-        f"p99 {np.percentile(jitter, 99):.3f} ms, max {jitter.max():.2f} ms "
+        f"delta mean {deltas_ms.mean():.3f} ms, |delta - 4 ms| p50 "
+        f"{np.percentile(jitter, 50):.3f} ms, p99 {np.percentile(jitter, 99):.3f} ms; "
+        f"lateness vs schedule p50 {np.percentile(late_ms, 50):.3f} ms, "
+        f"p99 {np.percentile(late_ms, 99):.3f} ms, max {late_ms.max():.2f} ms "
         f"(target p99 <= {TARGET_JITTER_P99_MS} ms)"
     )
+    if len(lat_ms):
+        print(
+            f"command -> actuator (datagram received -> applying tick done, {len(lat_ms)} "
+            f"SET_ATTITUDE_TARGET): p50 {np.percentile(lat_ms, 50):.2f} ms, "
+            f"p99 {np.percentile(lat_ms, 99):.2f} ms, max {lat_ms.max():.2f} ms "
+            f"(target p99 <= 4 ms)"
+        )
 
 
 def main() -> None:
