@@ -13,6 +13,8 @@ Ctrl-C stops everything (the demo's vehicle too) without a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import signal
 import socket
 import subprocess
@@ -162,8 +164,10 @@ class _Page:
                 self.view: GcsView = GcsView(source, host=args.host, port=args.port)
                 self.proxy: TokenProxy | None = None
                 return
-            # viser itself stays on loopback; only the proxy faces the network.
-            self.view = GcsView(source, host="127.0.0.1", port=0)
+            # viser itself stays on loopback; only the proxy faces the network. Its
+            # start-up banner would advertise the internal, token-less address: hidden.
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.view = GcsView(source, host="127.0.0.1", port=0)
         except OSError as exc:
             raise CliError(f"cannot serve on {where}: {exc.strerror or exc}") from None
         self.proxy = TokenProxy(token, self.view.port, host=args.host, port=args.port)

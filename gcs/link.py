@@ -3,7 +3,9 @@
 The link owns one socket and one pymavlink codec. It does no protocol work
 beyond framing and the 1 Hz GCS heartbeat; every frame received and sent is
 handed to the tlog writer when one is attached. Time is read from an injected
-clock so the heartbeat can be tested without sleeping.
+clock so the heartbeat can be tested without sleeping. With a ``GcsSigning``
+every frame sent is MAVLink 2 signed, and every frame received is accepted
+and counted by what its signature says (``gcs/signing.py``).
 """
 
 from __future__ import annotations

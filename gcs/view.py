@@ -652,7 +652,12 @@ class GcsView:
             f"GPS {m.gps_fix} ({m.gps_sats} sats) · flight {m.flight_time_s:.0f} s · "
             f"alt {_fmt(m.rel_alt_m, 'm')} · source {m.active_source}"
             + (f" · track err {err:.2f} m" if math.isfinite(err) else "")
+            + self._signing_text()
         )
+
+    def _signing_text(self) -> str:
+        signing = getattr(self.client.link, "signing", None) if self.live else None
+        return "" if signing is None else f"  \nsigning on: {signing.stats.describe()}"
 
     def refresh(self) -> None:
         c = self.source
