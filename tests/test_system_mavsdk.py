@@ -276,7 +276,8 @@ def test_offboard_position_velocity_and_rate_thrust_track_their_setpoints(
             await asyncio.sleep(2.0 / SPEED)
             (_, _, down0), _ = await ned(d)
             await d.offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 30.0, hover_01 + 0.08))
-            await asyncio.sleep(0.5 / SPEED)
+            # The rate loop's designed 5 % settling time is 0.79 s; sample after twice that.
+            await asyncio.sleep(1.6 / SPEED)
             rates = await sample_for(1.5, SPEED, d.telemetry.attitude_angular_velocity_body)
             yaw_dps = [math.degrees(r.yaw_rad_s) for r in rates]
             assert all(abs(y - 30.0) < 3.0 for y in yaw_dps), yaw_dps
