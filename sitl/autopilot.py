@@ -27,6 +27,7 @@ from controllers.setpoints import (
     VehicleEstimate,
 )
 from sitl.geo import GeoError, LocalTangentPlane, validate_geo
+from sitl.params import PARAM_TABLE
 from sitl.vehicle_api import (
     AutopilotPort,
     CommandResult,
@@ -38,57 +39,9 @@ from sitl.vehicle_api import (
     VehicleStatus,
 )
 
-# PX4 defaults unless noted "project" (docs/autopilot.md lists every one).
-DEFAULT_PARAMS: dict[str, float] = {
-    "MIS_TAKEOFF_ALT": 2.5,
-    "MIS_DIST_1WP": 900.0,
-    "RTL_RETURN_ALT": 60.0,
-    "COM_DL_LOSS_T": 10.0,
-    "NAV_DLL_ACT": 2.0,  # project default RTL; PX4 ships 0 (disabled)
-    "COM_OF_LOSS_T": 1.0,
-    "COM_OBL_RC_ACT": 5.0,  # project default Hold; PX4 ships 0 (Position mode)
-    "COM_OF_STREAM_T": 0.0,  # project: stream age needed to enter OFFBOARD (MAVSDK scripts)
-    "COM_RC_LOSS_T": 0.5,
-    "NAV_RCL_ACT": 1.0,  # project default Hold (land without position); PX4 ships 2
-    "BAT_LOW_THR": 0.15,
-    "BAT_CRIT_THR": 0.07,
-    "BAT_EMERGEN_THR": 0.05,
-    "COM_LOW_BAT_ACT": 3.0,  # project default RTL at critical; PX4 ships 0 (warn)
-    "COM_ARM_WO_GPS": 0.0,
-    "COM_DISARM_LAND": 2.0,
-    "COM_DISARM_PRFLT": 10.0,
-    "MPC_XY_CRUISE": 5.0,
-    "MPC_XY_VEL_MAX": 12.0,
-    "MPC_Z_VEL_MAX_UP": 3.0,
-    "MPC_Z_VEL_MAX_DN": 1.5,
-    "MPC_ACC_HOR": 3.0,
-    "MPC_ACC_UP_MAX": 4.0,
-    "MPC_ACC_DOWN_MAX": 3.0,
-    "MPC_TKO_SPEED": 1.5,
-    "MPC_LAND_SPEED": 0.7,
-    "MPC_LAND_CRWL": 0.3,
-    "MPC_LAND_ALT1": 10.0,
-    "MPC_LAND_ALT2": 5.0,
-    "MPC_LAND_ALT3": 1.0,
-    "MPC_MAN_TILT_MAX": 35.0,
-    "MPC_MAN_Y_MAX": 150.0,
-    "MPC_THR_HOVER": 0.5,
-    "MPC_THR_MAX": 1.0,
-    "MPC_HOLD_DZ": 0.1,
-    "MPC_VEL_MANUAL": 10.0,
-    "MPC_HOLD_MAX_XY": 0.8,
-    "MC_ACRO_R_MAX": 220.0,  # project default (paper 000's operator); PX4 ships 100
-    "MC_ACRO_P_MAX": 220.0,
-    "MC_ACRO_Y_MAX": 200.0,
-    "NAV_ACC_RAD": 2.0,
-    "NAV_MC_ALT_RAD": 0.8,
-    "LNDMC_TRIG_TIME": 1.0,
-    "LNDMC_Z_VEL_MAX": 0.5,
-    "LNDMC_LOW_T_THR": 0.3,
-    "LNDMC_GND_ALT": 0.15,  # project: height below which the vehicle counts as on the ground
-    "SIM_MOTOR_FAIL": 0.0,
-    "SIM_GPS_BLOCK": 0.0,
-}
+# Defaults come from the one parameter table (DESIGN principle 6), so the PARAM
+# service, the autopilot and the ground station's editor cannot disagree.
+DEFAULT_PARAMS: dict[str, float] = {d.name: float(d.default) for d in PARAM_TABLE}
 
 # MAV_SEVERITY
 SEV_EMERGENCY, SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 0, 2, 4, 5, 6
