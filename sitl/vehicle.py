@@ -225,7 +225,7 @@ class SitlVehicle:
             soc = min_soc
         gps_blocked = int(self.params.get("SIM_GPS_BLOCK")) == 1
         af = self.airframe
-        cmd = self.sim.last_cmd_unit if hasattr(self, "sim") else np.zeros(4)
+        cmd = self.sim.last_cmd_unit
         motor_01 = np.clip((cmd - af.theta_c_unit) / af.u_range_unit, 0.0, 1.0)
         return AuxTelemetry(
             battery_v=plant.battery_voltage_v(state),
