@@ -184,8 +184,8 @@ def measure_link(seconds: float) -> None:
     print(
         f"\ncommand round trip COMMAND_LONG->ACK: p50 {_pct(rtt_ms, 50):.2f} ms, "
         f"p99 {_pct(rtt_ms, 99):.2f} ms (n={len(rtt_ms)}); "
-        f"command->actuator bound p99 + tick: {_pct(rtt_ms, 99) + TICK_S * 1e3:.2f} ms "
-        f"(target <= {TARGET_LATENCY_P99_MS} ms p99)"
+        f"loose upper bound on command->actuator (round trip + a whole tick): "
+        f"{_pct(rtt_ms, 99) + TICK_S * 1e3:.2f} ms; measured directly below"
     )
     print(f"SITL CPU at 1x with two clients: {cpu_pct:.1f} % of one core "
           f"(target <= {TARGET_CPU_PCT} %)")  # fmt: skip
