@@ -84,7 +84,8 @@ class _Scene:
     def __init__(self, scene: viser.SceneApi) -> None:
         scene.set_up_direction("+z")
         self.grid = scene.add_grid("/ground", width=40.0, height=40.0, cell_size=1.0)
-        self.home = scene.add_icosphere("/home", radius=0.15, color=(40, 160, 40))
+        # Small: the vehicle sits on it before take-off and after landing.
+        self.home = scene.add_icosphere("/home", radius=0.05, color=(40, 160, 40))
         self.vehicle = scene.add_frame("/vehicle", axes_length=0.3, axes_radius=0.012)
         arm_dirs = np.array([[1, -1], [-1, 1], [1, 1], [-1, -1]], float) / math.sqrt(2)
         # Rotor positions in body FLU (PX4 quad X order: front-right, rear-left, ...).
@@ -351,7 +352,8 @@ class GcsView:
         self.mode = gui.add_dropdown("Mode", SELECTABLE_MODES, initial_value="AUTO.LOITER")
         self.btn_mode = gui.add_button("Set mode")
         self.btn_kill = gui.add_button("KILL (motors off)", color="red")
-        self.follow = gui.add_checkbox("Follow camera", False)
+        # On by default when live: a 37 cm quad is lost from a fixed camera within seconds.
+        self.follow = gui.add_checkbox("Follow camera", True)
         self.btn_arm.on_click(lambda _: self._show(c.do("arm")))
         self.btn_disarm.on_click(lambda _: self._show(c.do("disarm")))
         self.btn_takeoff.on_click(
@@ -714,7 +716,8 @@ class GcsView:
             p = self.scene.vehicle.position
             for client in self.server.get_clients().values():
                 client.camera.look_at = tuple(p)
-                client.camera.position = (p[0] - 5.0, p[1] - 5.0, p[2] + 3.0)
+                # Close enough that the 37 cm airframe and its rotors read on screen.
+                client.camera.position = (p[0] - 1.6, p[1] - 1.6, p[2] + 0.9)
         now = time.monotonic()
         if now >= self._next_plot_s:
             self._next_plot_s = now + 1.0 / PLOT_RATE_HZ
