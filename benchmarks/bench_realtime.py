@@ -29,12 +29,19 @@ def ours(sim_s: float, repeat: int, name: str) -> float:
 
 
 def rotorpy_hover(sim_s: float, repeat: int) -> float | None:
+    # rotorpy lives in the optional "bench" group, so the type checker may not see it.
     try:
-        from rotorpy.controllers.quadrotor_control import SE3Control
-        from rotorpy.environments import Environment
-        from rotorpy.trajectories.hover_traj import HoverTraj
-        from rotorpy.vehicles.crazyflie_params import quad_params
-        from rotorpy.vehicles.multirotor import Multirotor
+        from rotorpy.controllers.quadrotor_control import (  # pyright: ignore[reportMissingImports]
+            SE3Control,
+        )
+        from rotorpy.environments import Environment  # pyright: ignore[reportMissingImports]
+        from rotorpy.trajectories.hover_traj import (  # pyright: ignore[reportMissingImports]
+            HoverTraj,
+        )
+        from rotorpy.vehicles.crazyflie_params import (  # pyright: ignore[reportMissingImports]
+            quad_params,
+        )
+        from rotorpy.vehicles.multirotor import Multirotor  # pyright: ignore[reportMissingImports]
     except ImportError:
         return None
     best = 0.0

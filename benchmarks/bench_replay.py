@@ -48,7 +48,7 @@ def make_log(path: Path, duration_s: float) -> float:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description="Replay a 5-minute log at 20x through model and view")
     ap.add_argument("--log", type=Path, help="replay this tlog instead of writing one")
     ap.add_argument("--duration", type=float, default=300.0, help="log length to write (s)")
     args = ap.parse_args()

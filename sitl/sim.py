@@ -23,7 +23,6 @@ from controllers.setpoints import VehicleEstimate
 from sitl.clock import Pacer, SimClock
 from sitl.plant import I_POS, I_QUAT, I_RATE, I_VEL, Plant
 
-
 # (t_s, estimate) -> PPM command per motor for the next control period.
 ControlLaw = Callable[[float, VehicleEstimate], np.ndarray]
 
