@@ -850,6 +850,62 @@ PARAM_TABLE: tuple[ParamDef, ...] = (
         "land detector: height counted as on the ground (project)",
         "Land detector",
     ),
+    # Paper 001's outer loops (eq. 28-32): PID gains on the position error, per axis
+    # group. Seeded at start-up from controllers.position's design; PX4's MPC_* names
+    # above describe a different (P-PID velocity) structure and are not used by it.
+    ParamDef(
+        "SIM_XY_KP",
+        _R,
+        1.848,
+        0.0,
+        20.0,
+        "1/s^2",
+        "horizontal position PID: P (acceleration per metre)",
+        "Paper 001 cascade",
+    ),
+    ParamDef(
+        "SIM_XY_KI",
+        _R,
+        0.288,
+        0.0,
+        20.0,
+        "1/s^3",
+        "horizontal position PID: I",
+        "Paper 001 cascade",
+    ),
+    ParamDef(
+        "SIM_XY_KD",
+        _R,
+        2.24,
+        0.0,
+        20.0,
+        "1/s",
+        "horizontal position PID: D (on the velocity error)",
+        "Paper 001 cascade",
+    ),
+    ParamDef(
+        "SIM_Z_KP",
+        _R,
+        4.96,
+        0.0,
+        50.0,
+        "1/s^2",
+        "altitude PID: P (eq. 28 K_1p)",
+        "Paper 001 cascade",
+    ),
+    ParamDef(
+        "SIM_Z_KI",
+        _R,
+        1.2,
+        0.0,
+        50.0,
+        "1/s^3",
+        "altitude PID: I (eq. 28 K_1i)",
+        "Paper 001 cascade",
+    ),
+    ParamDef(
+        "SIM_Z_KD", _R, 3.5, 0.0, 50.0, "1/s", "altitude PID: D (eq. 28 K_1d)", "Paper 001 cascade"
+    ),
 )
 
 

@@ -9,6 +9,7 @@ simulation clock, a mission flown at ×10 meets the same deadlines as at ×1.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Hashable, Mapping
@@ -20,6 +21,7 @@ import numpy as np
 from controllers.airframe import DEFAULT_AIRFRAME, Airframe
 from controllers.attitude import AttitudePGains
 from controllers.design import default_rate_gains
+from controllers.position import default_altitude_gains, default_horizontal_gains
 from controllers.rate import RateGains
 from controllers.setpoints import VehicleEstimate
 from controllers.stack import AttitudeLaw, FlightStack, RateLaw, StackConfig
@@ -44,6 +46,8 @@ _RATE_GAIN_PARAMS = (
     ("MC_YAWRATE_P", "MC_YAWRATE_I", "MC_YAWRATE_D"),
 )
 _ATT_GAIN_PARAMS = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
+_XY_GAIN_PARAMS = ("SIM_XY_KP", "SIM_XY_KI", "SIM_XY_KD")
+_Z_GAIN_PARAMS = ("SIM_Z_KP", "SIM_Z_KI", "SIM_Z_KD")
 _RATE_LAWS = {0: RateLaw.IVA_PI, 1: RateLaw.PID}
 _ATT_LAWS = {0: AttitudeLaw.P_RATE, 1: AttitudeLaw.PD, 2: AttitudeLaw.MPC}
 
@@ -111,6 +115,7 @@ class SitlVehicle:
         )
         self.stack = FlightStack(self.airframe, self._stack_config(), rate_gains=self._rate_gains())
         self.stack.attitude_p.set_gains(self._attitude_p_gains())
+        self._apply_position_gains()
         try:
             self.autopilot = Autopilot(cfg.home, dict(p.as_dict()))
         except ValueError as exc:
@@ -146,6 +151,22 @@ class SitlVehicle:
                 names, (design.kp[axis], design.ki[axis], design.kd[axis]), strict=True
             ):
                 self.params.set(name, float(np.float32(value)))
+        alt, hor = default_altitude_gains(self.airframe), default_horizontal_gains()
+        for names, g in ((_Z_GAIN_PARAMS, alt), (_XY_GAIN_PARAMS, hor)):
+            for name, value in zip(names, (g.kp_1_s2, g.ki_1_s3, g.kd_1_s), strict=True):
+                self.params.set(name, float(np.float32(value)))
+
+    def _apply_position_gains(self) -> None:
+        p = self.params
+        pos = self.stack.position
+        kz = [float(p.get(n)) for n in _Z_GAIN_PARAMS]
+        kxy = [float(p.get(n)) for n in _XY_GAIN_PARAMS]
+        pos.altitude.set_gains(
+            dataclasses.replace(pos.altitude.gains, kp_1_s2=kz[0], ki_1_s3=kz[1], kd_1_s=kz[2])
+        )
+        pos.horizontal.set_gains(
+            dataclasses.replace(pos.horizontal.gains, kp_1_s2=kxy[0], ki_1_s3=kxy[1], kd_1_s=kxy[2])
+        )
 
     def _rate_gains(self) -> RateGains:
         base = default_rate_gains(self.airframe)
@@ -205,6 +226,8 @@ class SitlVehicle:
         elif any(name in names for names in _RATE_GAIN_PARAMS):
             gains = self._rate_gains()
             self.stack.iva_rate.set_gains(gains)
+        elif name in _Z_GAIN_PARAMS or name in _XY_GAIN_PARAMS:
+            self._apply_position_gains()
         elif name in _ATT_GAIN_PARAMS or name.endswith("RATE_MAX"):
             self.stack.attitude_p.set_gains(self._attitude_p_gains())
         elif name.startswith("SIM_WIND") or name.startswith("SIM_DIST"):
