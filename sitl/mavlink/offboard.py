@@ -102,14 +102,8 @@ def _yaw_fields(mask: int, yaw: float, yaw_rate: float) -> tuple[float | None, f
     return yaw_rad, yaw_rate_rad_s
 
 
-def trajectory_from_local(msg: Msg, status: VehicleStatus) -> TrajectorySetpoint:
-    frame = int(msg.coordinate_frame)
-    if frame not in _LOCAL_FRAMES:
-        raise SetpointRejected(f"SET_POSITION_TARGET_LOCAL_NED frame {frame} not supported")
-    mask = int(msg.type_mask)
-    if mask & FORCE_SET:
-        raise SetpointRejected("force setpoints (type_mask bit 512) are not supported")
-    pos = _vec((msg.x, msg.y, msg.z), (IGNORE_X, IGNORE_Y, IGNORE_Z), mask, POS_LIMIT_M, "position")
+def _vel_acc(msg: Msg, mask: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Velocity and acceleration fields, shared by the local and global messages."""
     vel = _vec(
         (msg.vx, msg.vy, msg.vz), (IGNORE_VX, IGNORE_VY, IGNORE_VZ), mask, VEL_LIMIT_M_S, "velocity"
     )
@@ -120,6 +114,18 @@ def trajectory_from_local(msg: Msg, status: VehicleStatus) -> TrajectorySetpoint
         ACC_LIMIT_M_S2,
         "acceleration",
     )
+    return vel, acc
+
+
+def trajectory_from_local(msg: Msg, status: VehicleStatus) -> TrajectorySetpoint:
+    frame = int(msg.coordinate_frame)
+    if frame not in _LOCAL_FRAMES:
+        raise SetpointRejected(f"SET_POSITION_TARGET_LOCAL_NED frame {frame} not supported")
+    mask = int(msg.type_mask)
+    if mask & FORCE_SET:
+        raise SetpointRejected("force setpoints (type_mask bit 512) are not supported")
+    pos = _vec((msg.x, msg.y, msg.z), (IGNORE_X, IGNORE_Y, IGNORE_Z), mask, POS_LIMIT_M, "position")
+    vel, acc = _vel_acc(msg, mask)
     yaw_rad, yaw_rate = _yaw_fields(mask, msg.yaw, msg.yaw_rate)
     body, offset = _LOCAL_FRAMES[frame]
     if body:
@@ -155,16 +161,7 @@ def trajectory_from_global(msg: Msg, status: VehicleStatus) -> TrajectorySetpoin
         alt_amsl = float(msg.alt) + (home.alt_amsl_m if frame in _GLOBAL_RELATIVE else 0.0)
         pos = units.geodetic_to_ned(lat, lon, alt_amsl, home.lat_deg, home.lon_deg,
                                     home.alt_amsl_m)  # fmt: skip
-    vel = _vec(
-        (msg.vx, msg.vy, msg.vz), (IGNORE_VX, IGNORE_VY, IGNORE_VZ), mask, VEL_LIMIT_M_S, "velocity"
-    )
-    acc = _vec(
-        (msg.afx, msg.afy, msg.afz),
-        (IGNORE_AX, IGNORE_AY, IGNORE_AZ),
-        mask,
-        ACC_LIMIT_M_S2,
-        "acceleration",
-    )
+    vel, acc = _vel_acc(msg, mask)
     yaw_rad, yaw_rate = _yaw_fields(mask, msg.yaw, msg.yaw_rate)
     return _trajectory(pos, vel, acc, yaw_rad, yaw_rate)
 
