@@ -360,19 +360,14 @@ class PositionController:
         alt = self.altitude
         hor = self.horizontal
 
+        def altitude_thrust(cos_tilt: float) -> float:
+            return alt.update(float(p[2]), float(v[2]), float(pr[2]), dt_s, vr[2], ar[2], cos_tilt)
+
         if setpoint.tilt_rp_rad is not None:
             roll_sp, pitch_sp = setpoint.tilt_rp_rad
             lim = hor.gains.tilt_max_rad
             roll_sp, pitch_sp = _sat(float(roll_sp), lim), _sat(float(pitch_sp), lim)
-            thrust = alt.update(
-                float(p[2]),
-                float(v[2]),
-                float(pr[2]),
-                dt_s,
-                vr[2],
-                ar[2],
-                math.cos(roll_sp) * math.cos(pitch_sp),
-            )
+            thrust = altitude_thrust(math.cos(roll_sp) * math.cos(pitch_sp))
             return AttitudeTarget(roll_sp, pitch_sp, yaw_sp, thrust, yaw_rate_ff)
 
         pos_ne = (float(p[0]), float(p[1]))
@@ -382,15 +377,7 @@ class PositionController:
             roll_sp, pitch_sp = hor.update(
                 pos_ne, vel_ne, yaw_m, ref_ne, dt_s, (vr[0], vr[1]), (ar[0], ar[1])
             )
-            thrust = alt.update(
-                float(p[2]),
-                float(v[2]),
-                float(pr[2]),
-                dt_s,
-                vr[2],
-                ar[2],
-                math.cos(roll_m) * math.cos(pitch_m),
-            )
+            thrust = altitude_thrust(math.cos(roll_m) * math.cos(pitch_m))
             return AttitudeTarget(roll_sp, pitch_sp, yaw_sp, thrust, yaw_rate_ff)
 
         a_n, a_e = hor.accel_cmd(pos_ne, vel_ne, ref_ne, dt_s, (vr[0], vr[1]), (ar[0], ar[1]))
