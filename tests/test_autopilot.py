@@ -328,6 +328,37 @@ def test_four_waypoint_mission_reaches_each_item_once_and_completes() -> None:
     assert np.allclose(sim.veh.pos, [0.0, 0.0, -5.0], atol=0.3)
 
 
+def _leg_speeds_m_s(sim: Sim, until: Callable[[], bool], timeout_s: float) -> list[float]:
+    speeds: list[float] = []
+    end = sim.t + timeout_s
+    while not until() and sim.t < end:
+        sim.tick()
+        sp = sim.sp
+        if isinstance(sp, TrajectorySetpoint) and sp.vel_ned_m_s is not None:
+            speeds.append(float(np.linalg.norm(sp.vel_ned_m_s[:2])))
+    assert until(), f"not reached within {timeout_s} s"
+    return speeds
+
+
+@pytest.mark.parametrize("resume", ["pause", "set_current"])
+def test_mission_resumed_past_a_speed_change_flies_at_its_speed(resume: str) -> None:
+    sim = Sim()
+    assert sim.ap.set_mission(_square_mission()).ok
+    sim.takeoff_to_hold(10.0)
+    if resume == "pause":
+        assert sim.ap.set_mode(FlightMode.AUTO_MISSION, sim.t).ok
+        sim.run_until(lambda: sim.ap.status().mission_current_seq == 4, 60.0)
+        sim.run(2.0)
+        assert sim.ap.set_mode(FlightMode.AUTO_LOITER, sim.t).ok
+        sim.run(3.0)
+    else:
+        assert sim.ap.set_mission_current(4).ok
+    assert sim.ap.set_mode(FlightMode.AUTO_MISSION, sim.t).ok
+    speeds = _leg_speeds_m_s(sim, lambda: 4 in sim.reached(), 60.0)
+    # DO_CHANGE_SPEED (item 1) still holds on the leg to item 4: 3 m/s, not the 5 m/s cruise.
+    assert 2.9 < max(speeds) <= 3.0 + 1e-9, max(speeds)
+
+
 def test_mission_legs_are_acceleration_limited_and_cruise_at_mpc_xy_cruise() -> None:
     sim = Sim({"MPC_XY_CRUISE": 4.0})
     assert sim.ap.set_mission([_wp(0, 60.0, 0.0, 3.0), _wp(1, 0.0, 0.0, 3.0)]).ok

@@ -313,11 +313,6 @@ def test_mission_raw_upload_download_equal_fly_pause_resume_and_clear(shared: Si
     run(scenario(), 140.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a resumed mission flies at the cruise speed: PX4 replays the mission's "
-    "DO_CHANGE_SPEED items on resume (autopilot)",
-)
 @pytest.mark.timeout(150)
 def test_mission_speed_change_survives_pause_and_resume(shared: SitlProcess):
     async def scenario() -> None:

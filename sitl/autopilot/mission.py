@@ -34,6 +34,12 @@ def land_start_index(items: list[MissionItem]) -> int | None:
     return None
 
 
+def apply_speed_item(ctx: FlightContext, it: MissionItem) -> None:
+    """DO_CHANGE_SPEED: param2 m/s becomes the cruise speed (-1: back to MPC_XY_CRUISE)."""
+    speed = it.params[1]
+    ctx.speed_override_m_s = None if speed == -1.0 else min(speed, ctx.p.mpc_xy_vel_max)
+
+
 def is_skippable(cmd: int) -> bool:
     """DO_/CONDITION_ items with no effect on the flight path: skipped with a notice."""
     return 112 <= cmd <= 252 or 400 <= cmd <= 3999 or 30000 <= cmd <= 31999
@@ -157,6 +163,13 @@ class MissionPlan:
             self.reached.clear()
         self.state = MissionState.ACTIVE
         ctx.speed_override_m_s = None
+        # A speed change is valid for the rest of the mission, not one leg: resuming at a
+        # later item (after a pause, a set-current or a land start) replays the last one
+        # before it, as PX4's navigator replays its cached DO_CHANGE_SPEED on activation.
+        for it in reversed(self.items[: self.seq]):
+            if it.command == MavCmd.DO_CHANGE_SPEED:
+                apply_speed_item(ctx, it)
+                break
         ctx.say(f"Mission started at item {self.seq}")
 
     def pause(self) -> None:

@@ -12,7 +12,13 @@ from controllers.frames import wrap_pi
 from controllers.setpoints import Setpoint
 from sitl.autopilot.context import FlightContext
 from sitl.autopilot.events import MavCmd, MissionState, Severity
-from sitl.autopilot.mission import NAV_POSITION_CMDS, MissionPlan, item_down, item_target
+from sitl.autopilot.mission import (
+    NAV_POSITION_CMDS,
+    MissionPlan,
+    apply_speed_item,
+    item_down,
+    item_target,
+)
 from sitl.autopilot.navigation import (
     Leg,
     alt_reached,
@@ -138,8 +144,7 @@ class MissionTask(FlightTask):
                 self._implicit_takeoff(ctx, it)
                 return
             if it.command == MavCmd.DO_CHANGE_SPEED:
-                speed = it.params[1]
-                ctx.speed_override_m_s = None if speed == -1.0 else min(speed, ctx.p.mpc_xy_vel_max)
+                apply_speed_item(ctx, it)
                 self._advance(ctx)
             elif it.command == MavCmd.DO_LAND_START:
                 self._advance(ctx)  # a marker: where DO_LAND_START jumps to
