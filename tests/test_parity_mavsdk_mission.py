@@ -8,6 +8,7 @@ ground, disarmed.
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 import time
 from collections.abc import Iterator
@@ -15,10 +16,11 @@ from typing import Any
 
 import pytest
 from conftest import SitlProcess
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
 from mavsdk.asyncio.plugins.mission import MissionError, MissionItem, MissionPlan, MissionResult
 from mavsdk.asyncio.plugins.mission_raw import MissionItem as RawItem
 from mavsdk.asyncio.plugins.mission_raw import MissionRawError, MissionRawResult
-from mavsdk.asyncio.plugins.telemetry import FlightMode
+from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState
 from parity_support import (
     Drone,
     call,
@@ -443,3 +445,64 @@ def test_do_land_start_without_a_landing_sequence_is_refused_with_the_reason(sha
             await call(d.mission_raw.clear_mission())
 
     run(scenario(), 80.0)
+
+
+async def _arm_as_a_ground_station(d: Drone, sysid: int) -> int:
+    """ARM_DISARM sent as it is, as QGroundControl's arm does, through MAVSDK's MavlinkDirect;
+    returns the ACK's result. (MAVSDK's ``action.arm()`` first switches PX4 out of MISSION
+    into HOLD, so with it no vehicle, PX4 included, takes off into the mission.)"""
+    direct = MavlinkDirectAsync(d.system)
+    try:
+        fields = {"target_system": sysid, "target_component": 1,
+                  "command": mav.MAV_CMD_COMPONENT_ARM_DISARM, "confirmation": 0,
+                  "param1": 1.0, "param2": 0.0, "param3": 0.0, "param4": 0.0,
+                  "param5": 0.0, "param6": 0.0, "param7": 0.0}  # fmt: skip
+        msg = MavlinkMessage(message_name="COMMAND_LONG", target_system_id=sysid,
+                             target_component_id=1, fields_json=json.dumps(fields))  # fmt: skip
+        ack = await call(direct.send_command(msg))
+        return int(json.loads(ack.fields_json)["result"])
+    finally:
+        direct.destroy()
+
+
+@pytest.mark.timeout(150)
+def test_mission_started_while_disarmed_takes_off_into_it_when_armed(shared: SitlProcess):
+    """As PX4: AUTO.MISSION is accepted on the ground while disarmed and the vehicle stays
+    there; arming in it with a valid mission takes off into the mission."""
+    pts = [(10.0, 0.0), (10.0, 10.0)]
+
+    async def scenario() -> None:
+        async with connected(shared, SPEED) as d:
+            await healthy(d)
+            await call(d.mission.set_return_to_launch_after_mission(False))
+            land = MissionItem.VehicleAction.LAND
+            items = waypoints(pts[:1]) + waypoints(pts[1:], vehicle_action=land)
+            await call(d.mission.upload_mission(MissionPlan(items)))
+            await call(d.mission.start_mission())
+            await until(d, lambda: mode_is(d, FlightMode.MISSION), 3.0, "MISSION mode")
+            # Disarmed in MISSION: nothing moves and the mission has not begun.
+            on_ground = await sample_for(d, 2.0, lambda: ned(d))
+            assert all(abs(p[2]) < 0.2 and math.hypot(p[0], p[1]) < 0.5 for p, _ in on_ground)
+            assert not await d.telemetry.armed()
+            assert await d.telemetry.landed_state() == LandedState.ON_GROUND
+            track = Track(d, pts)
+            heights: list[float] = []
+
+            async def finished() -> bool:
+                (_, _, dn), _ = await ned(d)
+                heights.append(-dn)
+                return await d.mission.is_mission_finished()
+
+            try:
+                # Arming alone, no take-off command: the mission takes off.
+                assert await _arm_as_a_ground_station(d, shared.sysid) == mav.MAV_RESULT_ACCEPTED
+                await until(d, finished, 60.0, "mission finished")
+                await until(d, lambda: disarmed(d), 60.0, "landed at the mission's last item")
+            finally:
+                await track.stop()
+            assert all(c < 1.5 for c in track.closest_m), track.closest_m
+            assert max(heights, default=0.0) > ALT_M - 0.5, max(heights, default=0.0)
+            (n, e, dn), _ = await ned(d)
+            assert math.hypot(n - 10.0, e - 10.0) < 1.0 and abs(dn) < 0.3, (n, e, dn)
+
+    run(scenario(), 140.0)
