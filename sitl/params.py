@@ -642,7 +642,7 @@ PARAM_TABLE: tuple[ParamDef, ...] = (
         "Follow target",
         min=-180.0,
         max=180.0,
-        unit="deg",
+        unit="",
         decimal_places=1,
         long_desc="Where round the target the vehicle stays, from the target's course: "
         "0 in front, 90 right, 180 behind, -90 left.",
@@ -665,7 +665,7 @@ PARAM_TABLE: tuple[ParamDef, ...] = (
         "Follow target",
         min=0.0,
         max=20.0,
-        unit="m/s",
+        unit="",
         decimal_places=1,
         long_desc="Speed at which the vehicle moves round the target when the target turns.",
     ),

@@ -180,6 +180,27 @@ PX4: dict[str, tuple[str, float | None, float | None, str]] = {
     "MC_ACRO_Y_MAX": (F, 0.0, 1800.0, "deg/s"),
     "NAV_MC_ALT_RAD": (F, 0.05, 200.0, "m"),
     "LNDMC_Z_VEL_MAX": (F, 0.0, None, "m/s"),
+    "LNDMC_TRIG_TIME": (F, 0.1, 10.0, "s"),
+    "LNDMC_LOW_T_THR": (F, 0.1, 0.9, "norm"),
+    "MC_ORBIT_RAD_MAX": (F, 1.0, 10000.0, "m"),
+    "MC_ORBIT_YAW_MOD": (INT, 0, 4, ""),
+    "GF_ACTION": (INT, 0, 5, ""),
+    "GF_MAX_HOR_DIST": (F, 0.0, 10000.0, "m"),
+    "GF_MAX_VER_DIST": (F, 0.0, 10000.0, "m"),
+    "FLW_TGT_HT": (F, 8.0, None, "m"),
+    "FLW_TGT_DST": (F, 1.0, None, "m"),
+    "FLW_TGT_FA": (F, -180.0, 180.0, ""),
+    "FLW_TGT_ALT_M": (INT, None, None, ""),
+    "FLW_TGT_MAX_VEL": (F, 0.0, 20.0, ""),
+    "FLW_TGT_RS": (F, 0.0, 1.0, ""),
+    "SYS_FAILURE_EN": (INT, 0, 1, ""),  # @boolean
+}
+# Names in PX4's style that PX4 does not have: project parameters, and why.
+PROJECT_NAMED = {
+    # PX4 1.16 requires about 1 s of setpoint stream before OFFBOARD, fixed in its code.
+    "COM_OF_STREAM_T",
+    # PX4's land detector has no height condition over known flat ground.
+    "LNDMC_GND_ALT",
 }
 PX4_ENUMS = {
     "NAV_DLL_ACT": {0, 1, 2, 3, 5, 6},
@@ -189,6 +210,10 @@ PX4_ENUMS = {
     "BAT1_N_CELLS": set(range(1, 17)),
     "COM_ARM_WO_GPS": {0, 1, 2},
     "SIM_GPS_BLOCK": {0, 1},
+    "MC_ORBIT_YAW_MOD": set(range(5)),
+    "GF_ACTION": set(range(6)),
+    "FLW_TGT_ALT_M": {0, 1, 2},
+    "SYS_FAILURE_EN": {0, 1},
 }
 # Where the table keeps a narrower or wider range than today's PX4, and why.
 DEVIATIONS: dict[tuple[str, str], float] = {
@@ -211,6 +236,9 @@ DEVIATIONS: dict[tuple[str, str], float] = {
     ("BAT_LOW_THR", "max"): 0.5,
     ("BAT_CRIT_THR", "max"): 0.5,
     ("BAT_EMERGEN_THR", "max"): 0.5,
+    # PX4 lists the choices 0-2 without bounds; the table bounds them there.
+    ("FLW_TGT_ALT_M", "min"): 0,
+    ("FLW_TGT_ALT_M", "max"): 2,
 }
 
 
@@ -227,6 +255,12 @@ def test_a_px4_parameter_has_px4s_type_range_and_unit(name: str):
     if name in PX4_ENUMS:
         choices = {v for v, _ in d.values}
         assert choices and choices <= PX4_ENUMS[name]
+
+
+def test_every_px4_style_name_is_checked_against_px4_or_said_to_be_the_projects():
+    unchecked = {d.name for d in PARAM_TABLE if not d.name.startswith("SIM_")}
+    unchecked -= set(PX4) | PROJECT_NAMED
+    assert not unchecked, f"add PX4's type, range and unit for {sorted(unchecked)}"
 
 
 def test_int32_parameters_refuse_fractions_and_enums_refuse_gaps_on_the_vehicle():
