@@ -242,3 +242,37 @@ def test_offboard_position_velocity_ned_example(shared: SitlProcess):
             await stop_and_land(d)
 
     run(scenario(), 110.0)
+
+
+async def _steady_descent_m_s(d: Drone, request_m_s: float) -> tuple[float, float]:
+    """Mean and peak descent speed over 1.5 s, 2 s after asking for ``request_m_s`` down."""
+    await call(d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, request_m_s, 0.0)))
+    await sim_sleep(d, 2.0)
+    down = [v[2] for _, v in await sample_for(d, 1.5, lambda: ned(d))]
+    return sum(down) / len(down), max(down)
+
+
+@pytest.mark.timeout(120)
+def test_offboard_descent_velocity_is_limited_by_mpc_z_vel_max_dn(shared: SitlProcess):
+    async def scenario() -> None:
+        async with connected(shared, SPEED) as d:
+            await takeoff(d, 15.0)
+            limit_m_s = await call(d.param.get_param_float("MPC_Z_VEL_MAX_DN"))
+            await call(d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0)))
+            await call(d.offboard.start())
+            await until(d, lambda: mode_is(d, FlightMode.OFFBOARD), 3.0, "OFFBOARD")
+            try:
+                # Twice the limit asked for: the vehicle descends at the limit, as PX4.
+                mean, peak = await _steady_descent_m_s(d, 2.0 * limit_m_s)
+                assert abs(mean - limit_m_s) < 0.15 and peak < limit_m_s + 0.3, (mean, peak)
+                # The limit is the parameter's: a lower one takes effect in flight.
+                await call(d.param.set_param_float("MPC_Z_VEL_MAX_DN", 1.0))
+                mean, peak = await _steady_descent_m_s(d, 2.0 * limit_m_s)
+                assert abs(mean - 1.0) < 0.15 and peak < 1.3, (mean, peak)
+            finally:
+                await call(d.param.set_param_float("MPC_Z_VEL_MAX_DN", limit_m_s))
+            await call(d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0)))
+            await until(d, lambda: _still(d), 10.0, "stopped")
+            await stop_and_land(d)
+
+    run(scenario(), 110.0)
