@@ -18,6 +18,7 @@ from contextlib import asynccontextmanager, contextmanager
 from dataclasses import dataclass
 from typing import Any
 
+import pytest
 from conftest import OffsetAllocator, SitlProcess, start_sitl
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
@@ -84,6 +85,14 @@ async def connected(sp: SitlProcess, speed: float, port: int | None = None) -> A
                     await asyncio.wait_for(land_and_disarm(drone), 60.0 / speed + 10.0)
             for plugin in drone.plugins():
                 plugin.destroy()
+
+
+@asynccontextmanager
+async def ready(sp: SitlProcess, speed: float, port: int | None = None) -> AsyncIterator[Drone]:
+    """``connected`` and then ``healthy``: what an upstream example waits for before it flies."""
+    async with connected(sp, speed, port) as drone:
+        await healthy(drone)
+        yield drone
 
 
 async def call(aw: Awaitable[Any], timeout_s: float = CALL_TIMEOUT_S) -> Any:
@@ -194,6 +203,35 @@ def module_sitl(base: int, **kwargs: Any) -> Iterator[SitlProcess]:
         yield sp
     finally:
         sp.stop()
+
+
+def shared_sitl(port_offset_base: int, speed: float, **kwargs: Any) -> Any:
+    """A module-scoped fixture: one ``sitl run`` for a test module, on the offsets from
+    ``port_offset_base + 50``. Assign it to a module-level name (``shared = shared_sitl(...)``):
+    the tests ask for it by that name."""
+
+    @pytest.fixture(scope="module")
+    def shared() -> Iterator[SitlProcess]:
+        with module_sitl(port_offset_base + 50, speed=speed, **kwargs) as sp:
+            yield sp
+
+    return shared
+
+
+class StatusTexts:
+    """STATUSTEXTs collected in the background."""
+
+    def __init__(self, d: Drone) -> None:
+        self.seen: list[str] = []
+        self._task = asyncio.create_task(self._run(d))
+
+    async def _run(self, d: Drone) -> None:
+        async for st in d.telemetry.subscribe_status_text():
+            self.seen.append(st.text)
+
+    async def stop(self) -> None:
+        self._task.cancel()
+        await asyncio.gather(self._task, return_exceptions=True)
 
 
 def reference_params(sp: SitlProcess, timeout_s: float = 20.0) -> dict[str, float | int]:

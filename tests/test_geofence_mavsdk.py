@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Iterator
 
 import pytest
 from conftest import SitlProcess
@@ -24,15 +23,16 @@ from mavsdk.asyncio.plugins.mission_raw import MissionItem as RawItem
 from mavsdk.asyncio.plugins.telemetry import FlightMode
 from parity_support import (
     Drone,
+    StatusTexts,
     call,
     connected,
     disarmed,
     latlon,
     mode_is,
-    module_sitl,
     ned,
     run,
     sample_for,
+    shared_sitl,
     sim_sleep,
     takeoff,
     until,
@@ -44,27 +44,7 @@ PORT_OFFSET_BASE = 24600
 pytestmark = pytest.mark.system
 SPEED = 4.0
 
-
-@pytest.fixture(scope="module")
-def shared() -> Iterator[SitlProcess]:
-    with module_sitl(PORT_OFFSET_BASE + 50, speed=SPEED) as sp:
-        yield sp
-
-
-class Texts:
-    """STATUSTEXTs collected in the background."""
-
-    def __init__(self, d: Drone) -> None:
-        self.seen: list[str] = []
-        self._task = asyncio.create_task(self._run(d))
-
-    async def _run(self, d: Drone) -> None:
-        async for st in d.telemetry.subscribe_status_text():
-            self.seen.append(st.text)
-
-    async def stop(self) -> None:
-        self._task.cancel()
-        await asyncio.gather(self._task, return_exceptions=True)
+shared = shared_sitl(PORT_OFFSET_BASE, SPEED)
 
 
 def _point(north_m: float, east_m: float) -> Point:
@@ -96,7 +76,7 @@ def test_mavsdk_geofence_upload_is_enforced_with_hold_at_the_boundary(shared: Si
     async def scenario() -> None:
         async with connected(shared, SPEED) as d:
             fence = GeofenceAsync(d.system)
-            texts = Texts(d)
+            texts = StatusTexts(d)
             try:
                 # A 30 m square to stay in, a 4 m circle inside it to stay out of.
                 keep_out = Circle(_point(-8.0, 0.0), 4.0, FenceType.EXCLUSION)
@@ -149,7 +129,7 @@ def test_mavsdk_geofence_upload_is_enforced_with_hold_at_the_boundary(shared: Si
 def test_max_horizontal_distance_with_return_action_returns(shared: SitlProcess):
     async def scenario() -> None:
         async with connected(shared, SPEED) as d:
-            texts = Texts(d)
+            texts = StatusTexts(d)
             try:
                 await call(d.param.set_param_int("GF_ACTION", 3))
                 await call(d.param.set_param_float("GF_MAX_HOR_DIST", 12.0))

@@ -10,26 +10,26 @@ from __future__ import annotations
 import asyncio
 import itertools
 import math
-from collections.abc import Iterator
 from typing import Any
 
 import pytest
 from conftest import SitlFactory, SitlProcess
-from mavsdk.asyncio.plugins.action import OrbitYawBehavior
+from mavsdk.asyncio.plugins.action import ActionError, ActionResult, OrbitYawBehavior
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState
 from parity_support import (
     Drone,
+    StatusTexts,
     call,
     connected,
     disarmed,
-    healthy,
     land_and_disarm,
     latlon,
     mode_is,
-    module_sitl,
     ned,
+    ready,
     run,
     sample_for,
+    shared_sitl,
     sim_sleep,
     takeoff,
     until,
@@ -40,11 +40,7 @@ PORT_OFFSET_BASE = 24000
 pytestmark = pytest.mark.system
 SPEED = 4.0
 
-
-@pytest.fixture(scope="module")
-def shared() -> Iterator[SitlProcess]:
-    with module_sitl(PORT_OFFSET_BASE + 50, speed=SPEED) as sp:
-        yield sp
+shared = shared_sitl(PORT_OFFSET_BASE, SPEED)
 
 
 async def _heading_deg(d: Drone) -> float:
@@ -58,8 +54,7 @@ def _angle_diff_deg(a: float, b: float) -> float:
 @pytest.mark.timeout(120)
 def test_takeoff_and_land_example_climbs_to_the_takeoff_altitude_and_lands(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             # The v4 example reads both altitudes first: PX4's defaults.
             assert await call(d.action.get_takeoff_altitude()) == pytest.approx(2.5)
             assert await call(d.action.get_return_to_launch_altitude()) == pytest.approx(30.0)
@@ -144,6 +139,50 @@ def test_goto_hold_and_rtl_at_the_set_return_altitude(shared: SitlProcess):
             assert math.hypot(n, e) < 1.0 and abs(dn) < 0.3
 
     run(scenario(), 140.0)
+
+
+@pytest.mark.timeout(120)
+def test_land_or_rtl_while_disarmed_is_accepted_said_and_never_leaves_it_unarmable(
+    shared: SitlProcess,
+):
+    async def scenario() -> None:
+        async with ready(shared, SPEED) as d:
+            texts = StatusTexts(d)
+            heights: list[float] = []
+
+            async def mode_on_ground(mode: FlightMode) -> bool:
+                heights.append(-(await ned(d))[0][2])
+                return await mode_is(d, mode)
+
+            try:
+                # LAND while disarmed: accepted as PX4, and the vehicle says arming needs a
+                # mode change; the refused arm says so again.
+                await call(d.action.land())
+                await until(d, lambda: mode_on_ground(FlightMode.LAND), 3.0, "LAND mode")
+                with pytest.raises(ActionError) as err:
+                    await call(d.action.arm())
+                assert err.value.result == ActionResult.COMMAND_DENIED
+                assert not await d.telemetry.armed()
+                # Any other mode makes it armable again: it flies.
+                await call(d.action.hold())
+                await until(d, lambda: mode_on_ground(FlightMode.HOLD), 3.0, "HOLD mode")
+                await takeoff(d, 3.0)
+                await land_and_disarm(d)
+                # RTL while disarmed: MAVSDK's arm() switches PX4 to HOLD first and arms.
+                await call(d.action.return_to_launch())
+                await until(d, lambda: mode_on_ground(FlightMode.RETURN_TO_LAUNCH), 3.0, "RTL")
+                await call(d.action.arm())
+                assert await d.telemetry.armed()
+                await until(d, lambda: mode_on_ground(FlightMode.HOLD), 3.0, "HOLD after arm")
+                await call(d.action.disarm())
+                await until(d, lambda: disarmed(d), 3.0, "disarmed")
+            finally:
+                await texts.stop()
+            assert any("switch mode to arm" in t for t in texts.seen), texts.seen
+            assert any("Arming denied" in t and "LAND" in t for t in texts.seen), texts.seen
+            assert max(heights) < 0.2, max(heights)  # never moved for LAND or RTL on the ground
+
+    run(scenario(), 110.0)
 
 
 @pytest.mark.timeout(120)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 import pytest
@@ -23,10 +23,10 @@ from parity_support import (
     connected,
     land_and_disarm,
     mode_is,
-    module_sitl,
     ned,
     run,
     sample_for,
+    shared_sitl,
     sim_sleep,
     takeoff,
     until,
@@ -36,11 +36,7 @@ PORT_OFFSET_BASE = 24500
 pytestmark = pytest.mark.system
 SPEED = 4.0
 
-
-@pytest.fixture(scope="module")
-def shared() -> Iterator[SitlProcess]:
-    with module_sitl(PORT_OFFSET_BASE + 50, speed=SPEED) as sp:
-        yield sp
+shared = shared_sitl(PORT_OFFSET_BASE, SPEED)
 
 
 class Sticks:

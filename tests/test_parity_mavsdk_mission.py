@@ -11,7 +11,6 @@ import asyncio
 import json
 import math
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -24,15 +23,14 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState
 from parity_support import (
     Drone,
     call,
-    connected,
     disarmed,
-    healthy,
     latlon,
     mode_is,
-    module_sitl,
     ned,
+    ready,
     run,
     sample_for,
+    shared_sitl,
     sim_sleep,
     takeoff,
     until,
@@ -46,11 +44,7 @@ pytestmark = pytest.mark.system
 SPEED = 4.0
 ALT_M = 5.0
 
-
-@pytest.fixture(scope="module")
-def shared() -> Iterator[SitlProcess]:
-    with module_sitl(PORT_OFFSET_BASE + 50, speed=SPEED) as sp:
-        yield sp
+shared = shared_sitl(PORT_OFFSET_BASE, SPEED)
 
 
 def waypoints(points_ne_m: list[tuple[float, float]], **kwargs: Any) -> list[MissionItem]:
@@ -111,8 +105,7 @@ def test_mission_example_upload_download_pause_resume_finish_and_return(shared: 
     square = [(12.0, 0.0), (12.0, 12.0), (0.0, 12.0), (4.0, 4.0)]
 
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             items = waypoints(square)
             await call(d.mission.set_return_to_launch_after_mission(True))
             await call(d.mission.upload_mission(MissionPlan(items)))
@@ -167,8 +160,7 @@ def test_set_current_item_skips_ahead_then_clear_leaves_no_mission(shared: SitlP
     pts = [(15.0, 15.0), (15.0, -15.0), (0.0, -15.0), (0.0, 15.0)]
 
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             await call(d.mission.set_return_to_launch_after_mission(False))
             await call(d.mission.upload_mission(MissionPlan(waypoints(pts))))
             await takeoff(d, ALT_M)
@@ -278,8 +270,7 @@ def test_mission_raw_upload_download_equal_fly_pause_resume_and_clear(shared: Si
     items = _raw_mission()
 
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             await call(d.mission_raw.upload_mission(items))
             got = await call(d.mission_raw.download_mission())
             assert [_raw_fields(i) for i in got] == [_raw_fields(i) for i in items]
@@ -318,8 +309,7 @@ def test_mission_raw_upload_download_equal_fly_pause_resume_and_clear(shared: Si
 @pytest.mark.timeout(150)
 def test_mission_speed_change_survives_pause_and_resume(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             await call(d.mission_raw.upload_mission(_raw_mission()))
             progress = Progress(d)
             try:
@@ -389,8 +379,7 @@ def _landing_mission() -> list[RawItem]:
 @pytest.mark.timeout(150)
 def test_do_land_start_jumps_to_the_landing_sequence_and_lands_there(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             await call(d.mission_raw.upload_mission(_landing_mission()))
             progress = Progress(d)
             north_max = [0.0]
@@ -428,8 +417,7 @@ def test_do_land_start_jumps_to_the_landing_sequence_and_lands_there(shared: Sit
 @pytest.mark.timeout(90)
 def test_do_land_start_without_a_landing_sequence_is_refused_with_the_reason(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             no_landing = [
                 _raw(0, mav.MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 4.0, params=(0.0, 0.0, 0.0, math.nan)),
                 _raw(1, mav.MAV_CMD_NAV_WAYPOINT, 10.0, 0.0, 4.0),
@@ -472,8 +460,7 @@ def test_mission_started_while_disarmed_takes_off_into_it_when_armed(shared: Sit
     pts = [(10.0, 0.0), (10.0, 10.0)]
 
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             await call(d.mission.set_return_to_launch_after_mission(False))
             land = MissionItem.VehicleAction.LAND
             items = waypoints(pts[:1]) + waypoints(pts[1:], vehicle_action=land)
@@ -482,7 +469,8 @@ def test_mission_started_while_disarmed_takes_off_into_it_when_armed(shared: Sit
             await until(d, lambda: mode_is(d, FlightMode.MISSION), 3.0, "MISSION mode")
             # Disarmed in MISSION: nothing moves and the mission has not begun.
             on_ground = await sample_for(d, 2.0, lambda: ned(d))
-            assert all(abs(p[2]) < 0.2 and math.hypot(p[0], p[1]) < 0.5 for p, _ in on_ground)
+            first_p = on_ground[0][0]
+            assert all(abs(p[2]) < 0.2 and math.dist(p, first_p) < 0.2 for p, _ in on_ground)
             assert not await d.telemetry.armed()
             assert await d.telemetry.landed_state() == LandedState.ON_GROUND
             track = Track(d, pts)

@@ -9,7 +9,6 @@ One ``sitl run`` at x4 for the module (offsets 24400-24499).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 
 import pytest
 from conftest import SitlProcess
@@ -25,13 +24,13 @@ from parity_support import (
     Drone,
     call,
     connected,
-    healthy,
     land_and_disarm,
     mode_is,
-    module_sitl,
     ned,
+    ready,
     run,
     sample_for,
+    shared_sitl,
     sim_sleep,
     takeoff,
     until,
@@ -44,11 +43,7 @@ pytestmark = pytest.mark.system
 SPEED = 4.0
 HOVER_01 = DEFAULT_AIRFRAME.weight_n / DEFAULT_AIRFRAME.max_thrust_n()
 
-
-@pytest.fixture(scope="module")
-def shared() -> Iterator[SitlProcess]:
-    with module_sitl(PORT_OFFSET_BASE + 50, speed=SPEED) as sp:
-        yield sp
+shared = shared_sitl(PORT_OFFSET_BASE, SPEED)
 
 
 def _wrap_deg(a: float) -> float:
@@ -78,8 +73,7 @@ async def stop_and_land(d: Drone) -> None:
 @pytest.mark.timeout(120)
 def test_offboard_position_ned_example_from_the_ground(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             await call(d.action.arm())
             await call(d.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, 0.0, 0.0)))
             await call(d.offboard.start())
@@ -100,8 +94,7 @@ def test_offboard_position_ned_example_from_the_ground(shared: SitlProcess):
 @pytest.mark.timeout(120)
 def test_offboard_velocity_ned_example(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             await call(d.action.arm())
             await call(d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0)))
             await call(d.offboard.start())
@@ -222,8 +215,7 @@ async def _pos_vel(
 @pytest.mark.timeout(120)
 def test_offboard_position_velocity_ned_example(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             await call(d.action.arm())
             await call(d.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, 0.0, 0.0)))
             await call(d.offboard.start())

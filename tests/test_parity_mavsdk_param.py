@@ -6,8 +6,6 @@ One ``sitl run`` at x4 for the module (offsets 24300-24399).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import pytest
 from conftest import SitlProcess
 from mavsdk.asyncio.plugins.param import ParamError, ParamResult
@@ -20,9 +18,10 @@ from parity_support import (
     healthy,
     land_and_disarm,
     mode_is,
-    module_sitl,
+    ready,
     reference_params,
     run,
+    shared_sitl,
     until,
 )
 
@@ -32,11 +31,7 @@ PORT_OFFSET_BASE = 24300
 pytestmark = pytest.mark.system
 SPEED = 4.0
 
-
-@pytest.fixture(scope="module")
-def shared() -> Iterator[SitlProcess]:
-    with module_sitl(PORT_OFFSET_BASE + 50, speed=SPEED) as sp:
-        yield sp
+shared = shared_sitl(PORT_OFFSET_BASE, SPEED)
 
 
 @pytest.mark.timeout(90)
@@ -59,8 +54,7 @@ def test_get_all_params_is_the_whole_table_with_its_types(shared: SitlProcess):
 @pytest.mark.timeout(90)
 def test_int_param_set_and_get_changes_the_vehicle_gps_outage(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             assert await call(d.param.get_param_int("SIM_GPS_BLOCK")) == 0
             await call(d.param.set_param_int("SIM_GPS_BLOCK", 1))
             assert await call(d.param.get_param_int("SIM_GPS_BLOCK")) == 1
@@ -82,8 +76,7 @@ def test_int_param_set_and_get_changes_the_vehicle_gps_outage(shared: SitlProces
 @pytest.mark.timeout(90)
 def test_float_param_set_and_get_sets_the_takeoff_height(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             await call(d.param.set_param_float("MIS_TAKEOFF_ALT", 3.5))
             assert await call(d.param.get_param_float("MIS_TAKEOFF_ALT")) == pytest.approx(3.5)
             assert await call(d.action.get_takeoff_altitude()) == pytest.approx(3.5)

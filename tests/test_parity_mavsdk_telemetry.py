@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import AsyncGenerator, AsyncIterator, Iterator
+import subprocess
+from collections.abc import AsyncGenerator, AsyncIterator
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
@@ -21,12 +23,12 @@ from parity_support import (
     Drone,
     call,
     connected,
-    healthy,
     land_and_disarm,
-    module_sitl,
     ned,
+    ready,
     run,
     sample_for,
+    shared_sitl,
     takeoff,
 )
 
@@ -36,11 +38,7 @@ SPEED = 4.0
 G_M_S2 = 9.80665
 T = TypeVar("T")
 
-
-@pytest.fixture(scope="module")
-def shared() -> Iterator[SitlProcess]:
-    with module_sitl(PORT_OFFSET_BASE + 50, speed=SPEED) as sp:
-        yield sp
+shared = shared_sitl(PORT_OFFSET_BASE, SPEED)
 
 
 async def first(gen: AsyncGenerator[T, None], wall_s: float = 10.0) -> T:
@@ -64,8 +62,7 @@ def _quat_norm(q: Any) -> float:
 @pytest.mark.timeout(90)
 def test_at_rest_position_home_attitude_battery_gps_health_and_states(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             h = await d.telemetry.health()
             assert h.is_gyrometer_calibration_ok and h.is_accelerometer_calibration_ok
             assert h.is_magnetometer_calibration_ok and h.is_local_position_ok
@@ -101,8 +98,7 @@ def test_at_rest_position_home_attitude_battery_gps_health_and_states(shared: Si
 @pytest.mark.timeout(120)
 def test_in_flight_modes_states_status_text_and_battery_drain(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             modes: list[FlightMode] = []
             states: list[LandedState] = []
             texts: list[str] = []
@@ -158,8 +154,7 @@ async def _texts(d: Drone, into: list[str]) -> None:
 @pytest.mark.timeout(60)
 def test_altitude_reports_amsl_and_relative_altitude(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             home = await first(d.telemetry.subscribe_home())
             alt = await first(d.telemetry.subscribe_altitude())
             assert alt.altitude_amsl_m == pytest.approx(home.absolute_altitude_m, abs=0.5)
@@ -189,8 +184,7 @@ def test_odometry_matches_local_position_and_attitude(shared: SitlProcess):
 @pytest.mark.timeout(60)
 def test_imu_measures_specific_force_and_no_rotation_at_rest(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             samples = await sample_for(d, 1.0, lambda: first(d.telemetry.subscribe_imu()))
             acc = np.mean([[s.acceleration_frd.forward_m_s2, s.acceleration_frd.right_m_s2,
                             s.acceleration_frd.down_m_s2] for s in samples], axis=0)  # fmt: skip
@@ -207,8 +201,7 @@ def test_imu_measures_specific_force_and_no_rotation_at_rest(shared: SitlProcess
 @pytest.mark.timeout(60)
 def test_scaled_pressure_is_the_standard_atmosphere_at_home(shared: SitlProcess):
     async def scenario() -> None:
-        async with connected(shared, SPEED) as d:
-            await healthy(d)
+        async with ready(shared, SPEED) as d:
             home = await first(d.telemetry.subscribe_home())
             sp = await first(d.telemetry.subscribe_scaled_pressure())
             expected = _isa_pressure_hpa(home.absolute_altitude_m)
@@ -224,3 +217,27 @@ def test_call_helper_is_bounded() -> None:
 
     with pytest.raises(TimeoutError):
         asyncio.run(call(never(), 0.05))
+
+
+def _checkout_commit() -> str:
+    out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                         capture_output=True, text=True, timeout=10, check=True)  # fmt: skip
+    return out.stdout.strip()
+
+
+@pytest.mark.timeout(60)
+def test_info_version_is_px4_1_15_with_the_commit_hash_prefix(shared: SitlProcess):
+    """info.get_version(), as the upstream info example prints it: PX4's release and, where
+    PX4 puts its git hash, the checkout's commit."""
+    commit = _checkout_commit()
+
+    async def scenario() -> None:
+        async with connected(shared, SPEED) as d:
+            v = await call(d.info.get_version())
+            assert (v.flight_sw_major, v.flight_sw_minor, v.flight_sw_patch) == (1, 15, 0)
+            # MAVSDK shows only the hash bytes after the three it reads as PX4's vendor
+            # version: a prefix of the commit (9 hex digits measured with mavsdk 4.1).
+            got = v.flight_sw_git_hash
+            assert len(got) >= 8 and commit.startswith(got), (got, commit)
+
+    run(scenario(), 50.0)
