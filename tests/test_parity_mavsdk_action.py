@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import math
+import time
 from typing import Any
 
 import pytest
@@ -35,6 +36,8 @@ from parity_support import (
     until,
 )
 from pymavlink import mavutil
+
+from mavcommon.dialect import mavlink2 as mav
 
 PORT_OFFSET_BASE = 24000
 pytestmark = pytest.mark.system
@@ -296,3 +299,61 @@ def _orbit_status(sp: SitlProcess, wall_s: float) -> Any:
         return conn.recv_match(type="ORBIT_EXECUTION_STATUS", blocking=True, timeout=wall_s)
     finally:
         conn.close()
+
+
+def _mavproxy_arm_and_takeoff(sp: SitlProcess, alt_param7_m: float,
+                              wall_s: float = 10.0) -> tuple[list[int], list[str]]:  # fmt: skip
+    """MAVProxy's ``arm throttle`` and ``takeoff 5`` as COMMAND_LONGs on the GCS link:
+    the two ACK results and the STATUSTEXTs seen meanwhile."""
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{sp.gcs_port}", source_system=255,
+                                      source_component=190)  # fmt: skip
+    results: list[int] = []
+    texts: list[str] = []
+    nan = math.nan
+    try:
+        assert conn.wait_heartbeat(timeout=wall_s) is not None, "no heartbeat on the GCS link"
+        for command, params in ((mav.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0, 0, 0, 0, 0, 0)),
+                                (mav.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, nan, nan, nan,
+                                                           alt_param7_m))):  # fmt: skip
+            conn.mav.command_long_send(sp.sysid, 0, command, 0, *params)
+            deadline = time.monotonic() + wall_s
+            while time.monotonic() < deadline:
+                m = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=1.0)
+                if m is None:
+                    continue
+                if m.get_type() == "STATUSTEXT":
+                    texts.append(m.text)
+                elif m.command == command:
+                    results.append(int(m.result))
+                    break
+        # The take-off's messages follow its ACK.
+        end = time.monotonic() + 1.0
+        while (m := conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.2)) is not None:
+            texts.append(m.text)
+            if time.monotonic() > end:
+                break
+        return results, texts
+    finally:
+        conn.close()
+
+
+@pytest.mark.timeout(120)
+def test_mavproxy_takeoff_5_is_raised_to_mis_takeoff_alt_and_climbs(shared: SitlProcess):
+    """``takeoff 5`` sends 5 m AMSL, far below home: PX4 takes off to MIS_TAKEOFF_ALT and
+    says so, rather than refusing."""
+
+    async def scenario() -> None:
+        async with ready(shared, SPEED) as d:
+            minimum_m = await call(d.param.get_param_float("MIS_TAKEOFF_ALT"))
+            results, texts = await asyncio.to_thread(_mavproxy_arm_and_takeoff, shared, 5.0)
+            assert results == [mav.MAV_RESULT_ACCEPTED] * 2, (results, texts)
+            assert f"Using minimum takeoff altitude: {minimum_m:.2f} m" in texts, texts
+
+            async def holding_at_minimum() -> bool:
+                alt = (await d.telemetry.position()).relative_altitude_m
+                return abs(alt - minimum_m) < 0.3 and await mode_is(d, FlightMode.HOLD)
+
+            await until(d, holding_at_minimum, 30.0, f"hold at {minimum_m} m")
+            await land_and_disarm(d)
+
+    run(scenario(), 110.0)
