@@ -117,6 +117,7 @@ def _add_client_options(p: argparse.ArgumentParser, defaults: argparse.Namespace
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="gcs", description="Ground station for PX4-like vehicles (web view)")
     p.add_argument("--connect", default=DEFAULT_CONNECT, help=f"default {DEFAULT_CONNECT}")
+    p.add_argument("--fleet", action="store_true", help="every vehicle on the link (a swarm)")
     _add_page_options(p, argparse.Namespace())
     _add_token_options(p, argparse.Namespace())
     _add_client_options(p, argparse.Namespace())
@@ -421,6 +422,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                     fetch.kill()
                     fetch.wait(timeout=5.0)
                 _stop_vehicle(vehicle)
+        if args.fleet and args.token_value is None and signing is None:
+            from gcs.view.fleet import serve_fleet  # the multi-vehicle page (docs/swarm.md)
+
+            return serve_fleet(args.connect, args.host, args.port, args.duration)
+        if args.fleet:
+            raise CliError("--fleet takes neither a token nor a signing key yet")
         link = UdpLink(parse_endpoint(args.connect), signing=signing)
         return _serve(args, link, None, meta)
     except (CliError, LinkError, LogError, ParamMetaError, SigningKeyError, TokenError) as exc:
