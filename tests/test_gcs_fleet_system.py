@@ -1,0 +1,112 @@
+"""System tests: the ground station's fleet layer on a real ``sitl run --count 5``.
+
+The fleet listens on the swarm's shared ground-station port, as QGroundControl does on
+14550, and must tell five vehicles apart, address one of them, and see only that one
+answer and act. Offsets 27300-27399 belong to this module; every wait is bounded and
+the swarm is stopped by its PID.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+from conftest import ROOT, OffsetAllocator, _child_env
+from test_swarm_system import COUNT, start_swarm
+
+from gcs.fleet import Fleet, FleetLink
+from mavcommon.modes import Px4Mode
+
+PORT_OFFSET_BASE = 27300
+pytestmark = pytest.mark.system
+
+_alloc = OffsetAllocator(PORT_OFFSET_BASE, width=100)
+
+
+def _acks(fleet: Fleet) -> dict[int, int]:
+    return {s: fleet.client(s).model.msg_counts.get("COMMAND_ACK", 0) for s in fleet.sysids}
+
+
+@pytest.mark.timeout(150)
+def test_the_fleet_sees_five_systems_and_a_command_to_one_is_answered_and_obeyed_by_it_alone():
+    swarm = start_swarm(_alloc.next(instances=COUNT), "--spawn", "line:4")
+    fleet = Fleet(FleetLink(f"udpin://127.0.0.1:{swarm.gcs_port}"))
+    fleet.start()
+    target = 3
+    try:
+
+        def all_connected() -> bool:
+            return len(fleet.sysids) == COUNT and all(
+                fleet.client(s).model.connected for s in fleet.sysids
+            )
+
+        assert fleet.wait_for(all_connected, 30.0), fleet.sysids
+        assert fleet.sysids == list(range(1, COUNT + 1))
+        assert fleet.wait_for(
+            lambda: all(fleet.client(s).model.has_home for s in fleet.sysids), 30.0
+        ), "homes not all known"
+        # Homes 4 m apart northwards, all placed in one frame.
+        fleet.select(1)
+        poses = fleet.poses()
+        for sysid, p in zip(poses.sysids, poses.pos_ned_m, strict=True):
+            assert abs(p[0] - 4.0 * (sysid - 1)) < 0.5 and abs(p[1]) < 0.5, (sysid, p)
+        fleet.select(target)
+        before = _acks(fleet)
+        # Position control needs a valid position: asked again until the vehicle has one.
+        deadline = time.monotonic() + 30.0
+        while True:
+            req = fleet.command(lambda c: c.set_mode(Px4Mode.POSCTL))[target]
+            assert fleet.wait_for(lambda r=req: r.done, 10.0), "no answer to the mode command"
+            if req.ok or time.monotonic() > deadline:
+                break
+            time.sleep(1.0)
+        assert req.ok, req.reason
+        assert fleet.wait_for(lambda: fleet.client(target).model.mode == "POSCTL", 5.0)
+        others = [s for s in fleet.sysids if s != target]
+        assert all(fleet.client(s).model.mode != "POSCTL" for s in others)
+        # Position mode arms only with sticks: back to hold, then arm and take off.
+        hold = fleet.do("hold")[target]
+        assert fleet.wait_for(lambda: hold.done, 10.0) and hold.ok, hold.reason
+        arm = fleet.do("arm")[target]
+        assert fleet.wait_for(lambda: arm.done and fleet.client(target).model.armed, 15.0), (
+            arm.reason
+        )
+        takeoff = fleet.do("takeoff", altitude_m=2.0)[target]
+        assert fleet.wait_for(lambda: fleet.client(target).model.rel_alt_m > 1.5, 30.0), (
+            takeoff.reason
+        )
+        time.sleep(1.0)  # time for a stray arming or climb elsewhere to show
+        after = _acks(fleet)
+        with fleet.lock:
+            rows = {r.sysid: r for r in fleet.rows()}
+        assert after[target] >= before[target] + 4  # two modes, the arming, the take-off
+        assert all(after[s] == before[s] for s in others), (before, after)
+        assert rows[target].armed and rows[target].rel_alt_m > 1.5
+        for s in others:
+            assert not rows[s].armed and abs(rows[s].rel_alt_m) < 0.3, rows[s]
+    finally:
+        fleet.close()
+        swarm.stop()
+    assert swarm.proc.returncode is not None
+
+
+def test_gcs_fleet_serves_the_page_and_stops_at_its_duration():
+    cmd = [sys.executable, "-m", "gcs.cli", "--fleet", "--connect", "udpin://127.0.0.1:0"]
+    cmd += ["--port", "0", "--duration", "2"]
+    out = subprocess.run(
+        cmd, cwd=ROOT, env=_child_env(), capture_output=True, text=True, timeout=90
+    )
+    assert out.returncode == 0, out.stderr
+    assert "gcs: http://127.0.0.1:" in out.stdout and "fleet on udpin://127.0.0.1:" in out.stdout
+
+
+def test_gcs_fleet_refuses_a_bad_connection_in_one_line():
+    cmd = [sys.executable, "-m", "gcs.cli", "--fleet", "--connect", "tcp://x:1", "--port", "0"]
+    out = subprocess.run(
+        cmd, cwd=ROOT, env=_child_env(), capture_output=True, text=True, timeout=90
+    )
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("gcs: error: unsupported connection")
