@@ -162,6 +162,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="W",
         help="with --count: spread the vehicles over W processes, same ports and ids (default 1)",
     )
+    swarm.add_argument(
+        "--downwash",
+        action="store_true",
+        default=None,
+        help="with --count: a vehicle under another loses thrust in its wake (off by default)",
+    )
     run.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
     from sitl.sweep.cli import add_sweep_parser
@@ -235,7 +241,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from controllers.airframe import DEFAULT_AIRFRAME, load_airframe
 
     speed = None if args.afap else (args.speed if args.speed is not None else 1.0)
-    swarm_flags = (args.spawn, args.instance_base, args.workers)
+    swarm_flags = (args.spawn, args.instance_base, args.workers, args.downwash)
     if args.count is not None or any(f is not None for f in swarm_flags):
         return _cmd_swarm(args, speed)
     cfg = VehicleConfig(
@@ -333,7 +339,7 @@ def _cmd_swarm(args: argparse.Namespace, speed: float | None) -> int:
     from sitl.vehicle import DEFAULT_HOME, SitlVehicle, VehicleConfig
 
     if args.count is None:
-        raise CliError("--spawn, --instance-base and --workers need --count N")
+        raise CliError("--spawn, --instance-base, --workers and --downwash need --count N")
     if args.instance != 0:
         raise CliError("--count numbers its vehicles from --instance-base K, not --instance")
     plan: dict[str, int] = {"port_offset": args.port_offset}
@@ -364,6 +370,7 @@ def _cmd_swarm(args: argparse.Namespace, speed: float | None) -> int:
             ulog=not args.no_ulog,
             signing_key=args.signing_key,
             workers=args.workers or 1,
+            downwash=bool(args.downwash),
         )
     except SwarmError as exc:
         raise CliError(str(exc)) from None

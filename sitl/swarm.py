@@ -37,6 +37,7 @@ import numpy as np
 
 from mavcommon.severity import Severity
 from sitl.clock import Clock, Pacer, default_link_clock, link_clock
+from sitl.downwash import DownwashModel
 from sitl.geo import ned_to_geo
 from sitl.mavlink.tlog import LinkTlogs
 from sitl.mavlink.transport import SOCKET_API, SOCKET_GCS, UdpPorts, UdpTransport
@@ -167,6 +168,7 @@ class SwarmConfig:
     signing_key: Path | None = None
     workers: int = 1
     collision_m: float = COLLISION_DISTANCE_M
+    downwash: bool = False
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= MAX_INSTANCE + 1:
@@ -354,6 +356,21 @@ class CollisionMonitor:
         return [(int(i), int(j), float(d_m[i, j])) for i, j in zip(*np.nonzero(new), strict=True)]
 
 
+class _WithDownwash:
+    """A vehicle's environment plus the downwash force the swarm set for this tick."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.force_ned_n = np.zeros(3)
+
+    def wrench(self, t_s: float, state: np.ndarray, **kwargs: Any) -> tuple[np.ndarray, np.ndarray]:
+        force, torque = self.inner.wrench(t_s, state, **kwargs)
+        return force + self.force_ned_n, torque
+
+    def air_velocity_ned_m_s(self, t_s: float) -> np.ndarray:
+        return self.inner.air_velocity_ned_m_s(t_s)
+
+
 class SwarmRunner:
     """Steps every member once per control tick, serving all their sockets in between."""
 
@@ -363,6 +380,7 @@ class SwarmRunner:
         pacer: Pacer,
         link_clock_kind: str | None = None,
         collision_m: float | None = COLLISION_DISTANCE_M,
+        downwash: DownwashModel | None = None,
     ) -> None:
         if not members:
             raise SwarmError("a swarm needs at least one vehicle")
@@ -376,6 +394,9 @@ class SwarmRunner:
             if collision_m is None or len(self.members) < 2
             else CollisionMonitor(np.array([m.offset_ned_m for m in self.members]), collision_m)
         )
+        self.downwash = downwash if len(self.members) > 1 else None
+        self._offsets_ned_m = np.array([m.offset_ned_m for m in self.members])
+        self.downwash_ned_n = np.zeros((len(self.members), 3))
         self.ticks = 0
         self._links_open = False
 
@@ -402,6 +423,25 @@ class SwarmRunner:
                 if m.tlog is not None:
                     m.tlog.received(data, peer, v.t_s)
                 m.send(v.receive(data, peer, arrival_s))
+
+    def positions_ned_m(self) -> np.ndarray:
+        """True positions of all members in the swarm's frame (NED about the swarm home)."""
+        return np.array([m.vehicle.state[I_POS] for m in self.members]) + self._offsets_ned_m
+
+    def _apply_downwash(self) -> None:
+        """Each member's downwash force for the coming tick, held by its environment."""
+        model = self.downwash
+        if model is None:
+            return
+        self.downwash_ned_n = model.forces_ned_n(self.positions_ned_m())
+        for m, force in zip(self.members, self.downwash_ned_n, strict=True):
+            sim = m.vehicle.sim
+            env = sim.environment
+            # A parameter change rebuilds the vehicle's environment: wrap the new one.
+            if not isinstance(env, _WithDownwash) or env.inner is not m.vehicle.environment:
+                env = _WithDownwash(m.vehicle.environment)
+                sim.environment = env
+            env.force_ned_n = force
 
     def _check_collisions(self) -> None:
         mon = self.collisions
@@ -446,6 +486,7 @@ class SwarmRunner:
                 self._serve(sel, wait)
                 while (remaining := deadline - wall()) > 0:
                     self._serve(sel, remaining)
+                self._apply_downwash()
                 for m in self.members:
                     clock = m.link_clock
                     assert clock is not None
@@ -477,7 +518,12 @@ def run_slice(
     """Build, bind and fly the members ``indices`` until ``stop`` or the duration ends."""
     members = build_members(config, indices)
     try:
-        runner = SwarmRunner(members, Pacer(config.speed), config.link_clock, config.collision_m)
+        downwash = None
+        if config.downwash:
+            downwash = DownwashModel.for_airframe(members[0].vehicle.config.airframe)
+        runner = SwarmRunner(
+            members, Pacer(config.speed), config.link_clock, config.collision_m, downwash
+        )
         ready()
         return runner.run(duration_s=config.duration_s, stop=stop)
     finally:

@@ -259,6 +259,7 @@ def test_collision_warning_reaches_the_ground_station_from_both_vehicles_of_the_
         (["--count", "10", "--instance-base", "250"], "system ids"),
         (["--count", "2", "--workers", "3"], "--workers"),
         (["--workers", "2"], "need --count"),
+        (["--downwash"], "need --count"),
         (["--count", "2", "--instance", "4"], "--instance-base"),
         (["--count", "2", "--param", "NO_SUCH_PARAM=1"], "NO_SUCH_PARAM"),
     ],
