@@ -425,7 +425,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.fleet and args.token_value is None and signing is None:
             from gcs.view.fleet import serve_fleet  # the multi-vehicle page (docs/swarm.md)
 
-            return serve_fleet(args.connect, args.host, args.port, args.duration)
+            logs = None if args.no_log else args.logs
+            return serve_fleet(args.connect, args.host, args.port, args.duration, logs)
         if args.fleet:
             raise CliError("--fleet takes neither a token nor a signing key yet")
         link = UdpLink(parse_endpoint(args.connect), signing=signing)

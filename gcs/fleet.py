@@ -27,6 +27,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,8 +36,10 @@ from gcs.client import EARTH_RADIUS_M, GcsClient
 from gcs.commands import Request
 from gcs.link import GCS_SYSID, Endpoint, FrameLog, Link, UdpLink
 from gcs.param_meta import ParamMetadata
+from gcs.tlog import ConnectionLog
 from gcs.vehicle_model import VehicleModel
 from mavcommon.dialect import mavlink2 as mavlink
+from mavcommon.tlog import LINK_RECEIVED, LINK_SENT
 
 Msg = Any
 # Beyond system id 254 there is nothing to address (255 is the ground station's).
@@ -59,6 +62,9 @@ class FleetLink(UdpLink):
     def __init__(self, endpoint: Endpoint | str, tlog: FrameLog | None = None) -> None:
         super().__init__(endpoint, tlog)
         self.peers: dict[int, tuple[str, int]] = {}
+        # Each vehicle's own tlog, by system id: gets the frames sent to that vehicle
+        # (and those sent to all).
+        self.system_logs: dict[int, FrameLog] = {}
         self._route: int = 0
 
     def send(self, msg: Msg) -> None:
@@ -70,6 +76,15 @@ class FleetLink(UdpLink):
 
     def _can_send(self) -> bool:
         return bool(self.peers) or self.peer is not None
+
+    def _write_frame(self, frame: bytes) -> None:
+        sent_before = self.frames_sent
+        super()._write_frame(frame)
+        if self.frames_sent == sent_before:
+            return
+        log = self.system_logs.get(self._route)
+        for target in [log] if log is not None else self.system_logs.values():
+            target.write(frame, LINK_SENT)
 
     def _transmit(self, frame: bytes) -> bool:
         addr = self.peers.get(self._route)
@@ -189,9 +204,13 @@ class Fleet:
         clock: Callable[[], float] = time.monotonic,
         plot_window_s: float = 60.0,
         param_meta: ParamMetadata | None = None,
+        log_folder: Path | None = None,
+        wall_clock_s: Callable[[], float] = time.time,
     ) -> None:
         self.link = link
         self.clock = clock
+        self.log_folder = log_folder
+        self.wall_clock_s = wall_clock_s
         self.plot_window_s = plot_window_s
         self.param_meta = param_meta
         self.lock = threading.RLock()
@@ -218,6 +237,8 @@ class Fleet:
                         continue
                     sub = self._add(m.get_srcSystem())
                 sub.inbox.append(m)
+                if sub.tlog is not None:
+                    sub.tlog.write(bytes(m.get_msgbuf()), LINK_RECEIVED)
             clients = list(self.clients.values())
         for c in clients:
             c.step()
@@ -225,13 +246,18 @@ class Fleet:
 
     def _add(self, sysid: int) -> _SystemLink:
         sub = _SystemLink(self.link, sysid)
+        # One tlog per vehicle, named by its system id as a single vehicle's is.
+        log = None if self.log_folder is None else ConnectionLog(self.log_folder, self.wall_clock_s)
         client = GcsClient(
             sub,
             self.clock,
+            log=log,
             sysid=sysid,
             plot_window_s=self.plot_window_s,
             param_meta=self.param_meta,
         )
+        if log is not None and isinstance(self.link, FleetLink):
+            self.link.system_logs[sysid] = log
         # The parameter table (hundreds of values) is read for the selected vehicle only,
         # when it is selected: a hundred vehicles' tables at once would swamp the link.
         client._params_requested = True
@@ -259,7 +285,15 @@ class Fleet:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
+        for c in self.clients.values():
+            c.close()  # its tlog
         self.link.close()
+
+    def log_paths(self) -> dict[int, Path]:
+        """Each vehicle's tlog, once it has one."""
+        with self.lock:
+            logs = {s: c.log for s, c in self.clients.items()}
+        return {s: log.path for s, log in logs.items() if log is not None and log.path is not None}
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Bounded wait on the real clock (the loop thread must be running)."""

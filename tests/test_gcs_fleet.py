@@ -337,3 +337,39 @@ def test_the_page_shows_and_flies_whichever_vehicle_is_selected():
         assert snap.model.sysid == 3
     finally:
         page.close()
+
+
+def test_each_vehicle_gets_its_own_tlog_with_only_its_frames_and_those_sent_to_it(tmp_path):
+    from gcs.tlog import TlogReader
+    from mavcommon.tlog import LINK_RECEIVED, LINK_SENT
+
+    link = FleetLink("udpin://127.0.0.1:0")
+    fleet = Fleet(link, log_folder=tmp_path)
+    vehicles = [_FakeVehicle(sysid, link.local_port) for sysid in (1, 2)]
+    try:
+        deadline = time.monotonic() + 5.0
+        while len(fleet.sysids) < 2 and time.monotonic() < deadline:
+            for v in vehicles:
+                v.heartbeat()
+            fleet.step(timeout_s=0.05)
+        for _ in range(3):
+            for v in vehicles:
+                v.heartbeat()
+            fleet.step(timeout_s=0.05)
+        fleet.do("arm", 2)
+        fleet.step()
+    finally:
+        for v in vehicles:
+            v.sock.close()
+        fleet.close()
+    paths = fleet.log_paths()
+    assert sorted(paths) == [1, 2]
+    assert paths[1] != paths[2] and paths[2].name.endswith("-sys2.tlog")
+    for sysid, path in paths.items():
+        parser = mav.MAVLink(None)
+        got = [(r.link_id, parser.parse_char(r.frame)) for r in TlogReader(path)]
+        received = [m for lid, m in got if lid == LINK_RECEIVED]
+        sent = [m for lid, m in got if lid == LINK_SENT]
+        assert len(received) >= 4 and {m.get_srcSystem() for m in received} == {sysid}
+        commands = [m for m in sent if m.get_type() == "COMMAND_LONG"]
+        assert [m.target_system for m in commands] == ([2] if sysid == 2 else [])

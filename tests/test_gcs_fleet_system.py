@@ -94,7 +94,7 @@ def test_the_fleet_sees_five_systems_and_a_command_to_one_is_answered_and_obeyed
 
 def test_gcs_fleet_serves_the_page_and_stops_at_its_duration():
     cmd = [sys.executable, "-m", "gcs.cli", "--fleet", "--connect", "udpin://127.0.0.1:0"]
-    cmd += ["--port", "0", "--duration", "2"]
+    cmd += ["--port", "0", "--duration", "2", "--no-log"]
     out = subprocess.run(
         cmd, cwd=ROOT, env=_child_env(), capture_output=True, text=True, timeout=90
     )

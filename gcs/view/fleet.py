@@ -25,6 +25,7 @@ import threading
 import time
 from collections.abc import Callable
 from contextlib import AbstractContextManager
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -379,13 +380,20 @@ class FleetPage:
         self.view.close()
 
 
-def serve_fleet(connect: str, host: str, port: int, duration_s: float | None = None) -> int:
-    """``gcs --fleet``: every vehicle on the ``connect`` link, until Ctrl-C or ``duration_s``."""
+def serve_fleet(
+    connect: str,
+    host: str,
+    port: int,
+    duration_s: float | None = None,
+    log_folder: Path | None = None,
+) -> int:
+    """``gcs --fleet``: every vehicle on the ``connect`` link, until Ctrl-C or ``duration_s``;
+    one tlog per vehicle in ``log_folder``."""
     warning = warn_if_public(host)
     if warning:
         print(warning, flush=True)
     try:
-        fleet = Fleet(FleetLink(connect))
+        fleet = Fleet(FleetLink(connect), log_folder=log_folder)
     except LinkError as exc:
         print(f"gcs: error: {exc}", file=sys.stderr)
         return 2
@@ -409,6 +417,8 @@ def serve_fleet(connect: str, host: str, port: int, duration_s: float | None = N
     finally:
         page.close()
         fleet.close()
+        for sysid, path in fleet.log_paths().items():
+            print(f"gcs: system {sysid} telemetry log {path}", flush=True)
     return 0
 
 
