@@ -366,8 +366,10 @@ def test_each_vehicle_gets_its_own_tlog_with_only_its_frames_and_those_sent_to_i
     assert sorted(paths) == [1, 2]
     assert paths[1] != paths[2] and paths[2].name.endswith("-sys2.tlog")
     for sysid, path in paths.items():
-        parser = mav.MAVLink(None)
-        got = [(r.link_id, parser.parse_char(r.frame)) for r in TlogReader(path)]
+        parser: Any = mav.MAVLink(None)
+        got: list[tuple[int, Any]] = [
+            (r.link_id, parser.parse_char(r.frame)) for r in TlogReader(path)
+        ]
         received = [m for lid, m in got if lid == LINK_RECEIVED]
         sent = [m for lid, m in got if lid == LINK_SENT]
         assert len(received) >= 4 and {m.get_srcSystem() for m in received} == {sysid}
