@@ -12,11 +12,13 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from conftest import ROOT, OffsetAllocator, _child_env
 from test_swarm_system import COUNT, start_swarm
 
 from gcs.fleet import Fleet, FleetLink
+from gcs.trajectories import transit
 from mavcommon.modes import Px4Mode
 
 PORT_OFFSET_BASE = 27300
@@ -110,3 +112,55 @@ def test_gcs_fleet_refuses_a_bad_connection_in_one_line():
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("gcs: error: unsupported connection")
+
+
+@pytest.mark.timeout(150)
+def test_a_trajectory_sent_to_all_is_flown_in_formation_offset_by_each_spawn_position():
+    count, spacing_m = 3, 4.0
+    swarm = start_swarm(_alloc.next(instances=count), "--spawn", f"line:{spacing_m:g}", count=count)
+    fleet = Fleet(FleetLink(f"udpin://127.0.0.1:{swarm.gcs_port}"))
+    fleet.start()
+    leg_end_ned_m = np.array([1.0, 2.0, -2.5])  # each vehicle's own frame: about its home
+    try:
+
+        def ready() -> bool:
+            return len(fleet.sysids) == count and all(
+                fleet.client(s).model.has_home and fleet.client(s).model.gps_fix == "3D"
+                for s in fleet.sysids
+            )
+
+        assert fleet.wait_for(ready, 40.0), fleet.rows()
+        arms = fleet.do("arm", "all")
+        assert fleet.wait_for(lambda: all(r.done for r in arms.values()), 15.0)
+        assert all(r.ok for r in arms.values()), {s: r.reason for s, r in arms.items()}
+        takeoffs = fleet.do("takeoff", "all", altitude_m=2.5)
+        assert all(not r.done or r.ok for r in takeoffs.values())
+
+        def all_up() -> bool:
+            return all(fleet.client(s).model.rel_alt_m > 2.2 for s in fleet.sysids)
+
+        assert fleet.wait_for(all_up, 40.0), fleet.rows()
+        here = fleet.client(1).model.pos_ned_m
+        leg = transit(np.array([0.0, 0.0, float(here[2])]), leg_end_ned_m, 1.0)
+        flights = fleet.command(lambda c: c.fly_trajectory(leg), "all")
+        assert fleet.wait_for(lambda: all(r.done for r in flights.values()), 20.0)
+        assert all(r.ok for r in flights.values()), {s: r.reason for s, r in flights.items()}
+
+        def all_there() -> bool:
+            with fleet.lock:
+                clients = list(fleet.clients.values())
+            return all(
+                c.trajectory is None
+                and float(np.linalg.norm(c.model.pos_ned_m - leg_end_ned_m)) < 0.4
+                for c in clients
+            )
+
+        assert fleet.wait_for(all_there, 40.0), [c.model.pos_ned_m for c in fleet.clients.values()]
+        fleet.select(1)
+        poses = fleet.poses()
+        for sysid, p in zip(poses.sysids, poses.pos_ned_m, strict=True):
+            spawn_ned_m = np.array([spacing_m * (sysid - 1), 0.0, 0.0])
+            assert np.linalg.norm(p - (spawn_ned_m + leg_end_ned_m)) < 0.5, (sysid, p)
+    finally:
+        fleet.close()
+        swarm.stop()
