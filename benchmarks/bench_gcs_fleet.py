@@ -103,7 +103,7 @@ def bench(n: int, frames: int) -> tuple[float, float, float, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description="The fleet view's cost per frame vs N")
     ap.add_argument("--counts", default="1,10,100,254")
     ap.add_argument("--frames", type=int, default=100)
     args = ap.parse_args()
