@@ -9,11 +9,11 @@ all). ``Fleet`` reads the link, hands each system's messages to that system's ow
 single-vehicle ground station does), keeps one of them selected, and sends commands to
 the selected vehicle or to all.
 
-Positions are put in one frame, NED about a reference home (the selected vehicle's):
-each vehicle's local position is relative to its own home, and the homes are placed by
-their latitude and longitude. A trajectory flown by every vehicle is flown in each
-vehicle's own local frame, so the fleet flies it in formation, each copy offset by
-that vehicle's spawn position.
+Positions are put in one frame, the selected vehicle's local NED frame: each vehicle's
+local position is taken relative to its own home, and the homes are placed by their
+latitude and longitude about the selected vehicle's home. A trajectory flown by every
+vehicle is flown in each vehicle's own local frame, so the fleet flies it in formation,
+each copy offset by that vehicle's spawn position.
 
 Pure of viser; thread-safe as ``GcsClient`` is (one lock for the fleet's bookkeeping,
 each client's own for its state).
@@ -184,7 +184,7 @@ class FleetRow:
 
 @dataclass(frozen=True, slots=True)
 class FleetPoses:
-    """Every vehicle at once, in the fleet frame (NED about the reference home)."""
+    """Every vehicle at once, in the fleet frame (the selected vehicle's local NED)."""
 
     sysids: np.ndarray  # (n,) int
     pos_ned_m: np.ndarray  # (n, 3), NaN rows for vehicles without a position yet
@@ -408,12 +408,18 @@ class Fleet:
             clients = list(self.clients.items())
             selected = self._selected
         ref = self.reference_home()
+        # The selected vehicle's local frame, where the single-vehicle scene draws it: its
+        # home need not sit at its local origin.
+        sel = dict(clients).get(selected) if selected is not None else None
+        origin_ned_m = np.zeros(3)
+        if sel is not None and sel.model.home_ned_m is not None:
+            origin_ned_m = np.asarray(sel.model.home_ned_m, dtype=float)
         n = len(clients)
         pos = np.full((n, 3), np.nan)
         q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
         for i, (_, c) in enumerate(clients):
             m = c.model
-            pos[i] = world_ned_m(m, ref)
+            pos[i] = world_ned_m(m, ref) + origin_ned_m
             q[i] = m.q_wxyz
         return FleetPoses(
             np.array([s for s, _ in clients], dtype=int),

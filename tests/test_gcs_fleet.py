@@ -375,3 +375,19 @@ def test_each_vehicle_gets_its_own_tlog_with_only_its_frames_and_those_sent_to_i
         assert len(received) >= 4 and {m.get_srcSystem() for m in received} == {sysid}
         commands = [m for m in sent if m.get_type() == "COMMAND_LONG"]
         assert [m.target_system for m in commands] == ([2] if sysid == 2 else [])
+
+
+def test_the_fleet_frame_is_the_selected_vehicles_local_frame_even_off_its_home():
+    fleet, link, clock = _fleet(2)
+    for sysid, (n, e) in {1: (0.0, 0.0), 2: (4.0, 0.0)}.items():
+        home = _home_msg(n, e)
+        home.x, home.y, home.z = 1.0, -2.0, 0.0  # each home off its local origin
+        link.inject(home, sysid=sysid)
+        pos = mav.MAVLink_local_position_ned_message(0, 1.0, -2.0, -1.0, 0, 0, 0)
+        link.inject(pos, sysid=sysid)
+    clock.t_s += 0.1
+    fleet.step()
+    poses = fleet.poses()
+    # Vehicle 1 where its own page draws it (its local position); vehicle 2 over its home.
+    np.testing.assert_allclose(poses.pos_ned_m[0], [1.0, -2.0, -1.0], atol=1e-9)
+    np.testing.assert_allclose(poses.pos_ned_m[1], [5.0, -2.0, -1.0], atol=0.05)
