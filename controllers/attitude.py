@@ -216,13 +216,72 @@ class AttitudePGains:
         _check_vec3("rate_max_rad_s", self.rate_max_rad_s, positive=True)
 
 
-class AttitudeP:
-    """Desired body rates from the quaternion error, for a body-rate controller.
+def reduced_attitude_split(
+    aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float, bz: float
+) -> tuple[float, float, float, float]:
+    """Split the rotation from ``a`` to ``b`` (both body → NED) into a tilt and a yaw.
 
-    q_e = q⁻¹ ⊗ q_d is the rotation from the current to the desired body frame,
-    expressed in the current body (FRD) axes; 2·sign(w_e)·vec(q_e) ≈ the rotation
-    vector, with the sign picking the short way round. Yaw-rate feed-forward is
-    added about body z (exact for level flight, the usual PX4 approximation).
+    Returns (tilt_x, tilt_y, yaw_w, yaw_z): the tilt is the shortest rotation taking a's
+    body z axis onto b's, as a body-frame quaternion whose vector part (tilt_x, tilt_y, 0)
+    lies in a's body x-y plane; the yaw is the remaining rotation about b's body z axis,
+    (yaw_w, 0, 0, yaw_z). Rates about body x-y then move the thrust axis along the great
+    circle to its target, and the yaw rate about body z does not move it at all.
+    """
+    # Body z axes in NED: the third columns of the rotation matrices.
+    zax, zay, zaz = (
+        2.0 * (ax * az + aw * ay),
+        2.0 * (ay * az - aw * ax),
+        aw * aw - ax * ax - ay * ay + az * az,
+    )
+    zbx, zby, zbz = (
+        2.0 * (bx * bz + bw * by),
+        2.0 * (by * bz - bw * bx),
+        bw * bw - bx * bx - by * by + bz * bz,
+    )
+    dot = zax * zbx + zay * zby + zaz * zbz
+    if dot < -0.999999:
+        # Thrust axes opposite: no unique shortest tilt; take the whole rotation as tilt.
+        ew = aw * bw + ax * bx + ay * by + az * bz
+        ex = aw * bx - ax * bw - ay * bz + az * by
+        ey = aw * by + ax * bz - ay * bw - az * bx
+        s = 1.0 if ew >= 0.0 else -1.0
+        return s * ex, s * ey, 1.0, 0.0
+    # Shortest rotation z_a → z_b in NED: (1 + z_a·z_b, z_a × z_b), normalised.
+    rw = 1.0 + dot
+    rx = zay * zbz - zaz * zby
+    ry = zaz * zbx - zax * zbz
+    rz = zax * zby - zay * zbx
+    n = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
+    rw, rx, ry, rz = rw / n, rx / n, ry / n, rz / n
+    # The same rotation in a's body frame: conj(a) ⊗ r ⊗ a; its w is rw.
+    tw = aw * rw + ax * rx + ay * ry + az * rz
+    tx = aw * rx - ax * rw - ay * rz + az * ry
+    ty = aw * ry + ax * rz - ay * rw - az * rx
+    tz = aw * rz - ax * ry + ay * rx - az * rw
+    vx = tw * ax + tx * aw + ty * az - tz * ay
+    vy = tw * ay - tx * az + ty * aw + tz * ax
+    # The reduced target c = r ⊗ a; the yaw is conj(c) ⊗ b.
+    cw = rw * aw - rx * ax - ry * ay - rz * az
+    cx = rw * ax + rx * aw + ry * az - rz * ay
+    cy = rw * ay - rx * az + ry * aw + rz * ax
+    cz = rw * az + rx * ay - ry * ax + rz * aw
+    yw = cw * bw + cx * bx + cy * by + cz * bz
+    yz = cw * bz - cx * by + cy * bx - cz * bw
+    return vx, vy, yw, yz
+
+
+class AttitudeP:
+    """Desired body rates from the attitude error, for a body-rate controller.
+
+    The error is split into a tilt (the shortest rotation of the thrust axis onto the
+    target's) and a yaw about the thrust axis, each commanded with its own gain, as PX4's
+    ``AttitudeControl`` prioritises roll and pitch over yaw. A single quaternion error
+    q⁻¹ ⊗ q_d with a yaw gain below the tilt gains moves the thrust axis off the great
+    circle while the heading turns: a 20° tilt flown with a 180° heading change reached
+    45°. 2·sign(w)·vec(q) ≈ the rotation vector, the sign picking the short way round.
+    For a pure tilt or a pure yaw error this is the plain quaternion law. Yaw-rate
+    feed-forward is added about body z (exact for level flight, the usual PX4
+    approximation).
     """
 
     def __init__(self, gains: AttitudePGains | None = None) -> None:
@@ -245,15 +304,11 @@ class AttitudeP:
         bw, bx, by, bz = (
             q_target_wxyz.tolist() if isinstance(q_target_wxyz, np.ndarray) else q_target_wxyz
         )
-        # conj(a) ⊗ b
-        ew = aw * bw + ax * bx + ay * by + az * bz
-        ex = aw * bx - ax * bw - ay * bz + az * by
-        ey = aw * by + ax * bz - ay * bw - az * bx
-        ez = aw * bz - ax * by + ay * bx - az * bw
-        s = 2.0 if ew >= 0.0 else -2.0
+        tx, ty, yw, yz = reduced_attitude_split(aw, ax, ay, az, bw, bx, by, bz)
+        s = 2.0 if yw >= 0.0 else -2.0
         k, lim = self.gains.k_1_s, self.gains.rate_max_rad_s
         return (
-            _sat(k[0] * s * ex, lim[0]),
-            _sat(k[1] * s * ey, lim[1]),
-            _sat(k[2] * s * ez + yaw_rate_ff_rad_s, lim[2]),
+            _sat(k[0] * 2.0 * tx, lim[0]),
+            _sat(k[1] * 2.0 * ty, lim[1]),
+            _sat(k[2] * s * yz + yaw_rate_ff_rad_s, lim[2]),
         )

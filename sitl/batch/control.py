@@ -19,6 +19,7 @@ import math
 import numba
 import numpy as np
 
+from controllers.attitude import reduced_attitude_split
 from controllers.mixer import decoupling_matrices
 from controllers.stack import AttitudeLaw, FlightStack, RateLaw
 from sitl.plant import NO_REFCOUNT
@@ -168,6 +169,13 @@ def initial_ctrl_state() -> np.ndarray:
 @numba.njit(cache=True, **NO_REFCOUNT, inline="always")
 def _sat(x, lim):  # pragma: no cover - jitted
     return lim if x > lim else (-lim if x < -lim else x)
+
+
+# The attitude-P's tilt/yaw split is compiled from the controllers' own source, so the
+# batch and the single vehicle cannot drift apart.
+_reduced_attitude_split = numba.njit(cache=True, **NO_REFCOUNT, inline="always")(
+    reduced_attitude_split
+)
 
 
 @numba.njit(cache=True, **NO_REFCOUNT, inline="always")
@@ -336,17 +344,14 @@ def stack_update(c, s, pos, vel, q, rate, battery_v, sp, out):  # pragma: no cov
     bx = sr * cp * cyy - cr * spp * syy
     by = cr * spp * cyy + sr * cp * syy
     bz = cr * cp * syy - sr * spp * cyy
-    ew = qw * bw + qx * bx + qy * by + qz * bz
-    ex = qw * bx - qx * bw - qy * bz + qz * by
-    ey = qw * by + qx * bz - qy * bw - qz * bx
-    ez = qw * bz - qx * by + qy * bx - qz * bw
-    sgn = 2.0 if ew >= 0.0 else -2.0
+    tx, ty, yw, yz = _reduced_attitude_split(qw, qx, qy, qz, bw, bx, by, bz)
+    sgn = 2.0 if yw >= 0.0 else -2.0
     k0 = c[_C_ATT_K]
     k1 = c[_C_ATT_K + 1]
     k2 = c[_C_ATT_K + 2]
-    r0 = _sat(k0 * sgn * ex, c[_C_RATE_MAX])
-    r1 = _sat(k1 * sgn * ey, c[_C_RATE_MAX + 1])
-    r2 = _sat(k2 * sgn * ez + yaw_rate_ff, c[_C_RATE_MAX + 2])
+    r0 = _sat(k0 * 2.0 * tx, c[_C_RATE_MAX])
+    r1 = _sat(k1 * 2.0 * ty, c[_C_RATE_MAX + 1])
+    r2 = _sat(k2 * sgn * yz + yaw_rate_ff, c[_C_RATE_MAX + 2])
 
     # --- IVA-PI rate loop (IvaRateController.update) ------------------------------
     t01 = 0.0 if thrust_01 < 0.0 else (1.0 if thrust_01 > 1.0 else thrust_01)
