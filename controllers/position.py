@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+
+import numpy as np
 
 from controllers.airframe import Airframe
 from controllers.attitude import AttitudeTarget
@@ -93,9 +95,19 @@ class AltitudeGains:
     tilt_compensation: bool = True
     # The tilt division is capped so a near-flip does not ask for unbounded thrust.
     min_cos_tilt: float = 0.5
+    # Disturbance observer on the down axis (see ``observer_step``); 0 = off, the papers.
+    observer_bandwidth_rad_s: float = 0.0
+    observer_max_m_s2: float = 0.0
 
     def __post_init__(self) -> None:
-        for n in ("kp_1_s2", "ki_1_s3", "kd_1_s", "thrust_min_n"):
+        for n in (
+            "kp_1_s2",
+            "ki_1_s3",
+            "kd_1_s",
+            "thrust_min_n",
+            "observer_bandwidth_rad_s",
+            "observer_max_m_s2",
+        ):
             _check(n, getattr(self, n))
         for n in ("thrust_max_n", "err_max_m", "integral_max_m_s", "min_cos_tilt"):
             _check(n, getattr(self, n), positive=True)
@@ -122,11 +134,75 @@ ALTITUDE_INTEGRAL_AUTHORITY_G = 0.5
 HORIZONTAL_INTEGRAL_AUTHORITY_G = math.tan(math.radians(30.0))
 
 
-def default_altitude_gains(airframe: Airframe) -> AltitudeGains:
-    """:func:`paper_altitude_gains` with the integral allowed to carry half the weight."""
-    g = paper_altitude_gains(airframe)
-    limit = ALTITUDE_INTEGRAL_AUTHORITY_G * airframe.gravity_m_s2 / g.ki_1_s3
-    return replace(g, integral_max_m_s=limit)
+@dataclass(frozen=True)
+class OuterLoopSpec:
+    """The default outer loops' specification, relative to the attitude loop's gain K
+    (its bandwidth: the attitude-P around a rate loop 4× faster closes at about K).
+
+    Each loop is the PID of ``design_pid_double_integrator`` at (ω_n, ζ) with its integral
+    pole at ``integral_pole_fraction``·ω_n; ``controllers.design.design_outer_loops``
+    checks it on the linear cascade (the attitude loop as designed, the motor lag) and
+    reports its poles, damping and disturbance rejection. The observer runs at
+    ``observer_bandwidth_fraction``·K: faster than the position loop, no faster than
+    the attitude loop can turn its estimate into thrust direction."""
+
+    horizontal_bandwidth_fraction: float = 0.28
+    altitude_bandwidth_fraction: float = 0.8
+    horizontal_damping: float = 0.85
+    altitude_damping: float = 0.8
+    integral_pole_fraction: float = 0.15
+    observer_bandwidth_fraction: float = 1.5
+    # The wind whose steady load the integrators and the observer must be able to carry.
+    design_wind_m_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        for n in (
+            "horizontal_bandwidth_fraction",
+            "altitude_bandwidth_fraction",
+            "horizontal_damping",
+            "altitude_damping",
+            "observer_bandwidth_fraction",
+            "design_wind_m_s",
+        ):
+            _check(n, getattr(self, n), positive=True)
+        _check("integral_pole_fraction", self.integral_pole_fraction)
+
+
+def _attitude_gain(airframe: Airframe | None, attitude_gain_1_s: float | None) -> float:
+    if attitude_gain_1_s is not None:
+        _check("attitude_gain_1_s", attitude_gain_1_s, positive=True)
+        return attitude_gain_1_s
+    # Design time only (scipy): the run time passes the gain it flies.
+    from controllers.airframe import DEFAULT_AIRFRAME
+    from controllers.design import default_attitude_p_gains
+
+    return default_attitude_p_gains(airframe or DEFAULT_AIRFRAME).k_1_s[0]
+
+
+def default_altitude_gains(
+    airframe: Airframe,
+    attitude_gain_1_s: float | None = None,
+    spec: OuterLoopSpec = OuterLoopSpec(),
+) -> AltitudeGains:
+    """The altitude PID of ``spec`` (ω_n = 3.6 rad/s for the default K = 4.5 s⁻¹), its
+    integral allowed to carry half the weight, with the down-axis observer."""
+    k_att = _attitude_gain(airframe, attitude_gain_1_s)
+    w = spec.altitude_bandwidth_fraction * k_att
+    kp, ki, kd = design_pid_double_integrator(
+        w, spec.altitude_damping, spec.integral_pole_fraction * w
+    )
+    t_max = airframe.max_thrust_n()
+    g = airframe.gravity_m_s2
+    return AltitudeGains(
+        kp,
+        ki,
+        kd,
+        thrust_min_n=0.1 * t_max,
+        thrust_max_n=0.9 * t_max,
+        integral_max_m_s=ALTITUDE_INTEGRAL_AUTHORITY_G * g / ki if ki > 0 else 2.0,
+        observer_bandwidth_rad_s=spec.observer_bandwidth_fraction * k_att,
+        observer_max_m_s2=ALTITUDE_INTEGRAL_AUTHORITY_G * g,
+    )
 
 
 class AltitudeController:
@@ -204,9 +280,12 @@ class HorizontalGains:
     # Freeze the integral while the tilt is saturated in the direction the error
     # pushes (conditional integration); off reproduces the papers' runs.
     saturation_anti_windup: bool = True
+    # Disturbance observer on north and east (see ``observer_step``); 0 = off, the papers.
+    observer_bandwidth_rad_s: float = 0.0
+    observer_max_m_s2: float = 0.0
 
     def __post_init__(self) -> None:
-        for n in ("kp_1_s2", "ki_1_s3", "kd_1_s"):
+        for n in ("kp_1_s2", "ki_1_s3", "kd_1_s", "observer_bandwidth_rad_s", "observer_max_m_s2"):
             _check(n, getattr(self, n))
         for n in ("err_max_m", "integral_max_m_s", "tilt_max_rad"):
             _check(n, getattr(self, n), positive=True)
@@ -223,12 +302,31 @@ def paper_horizontal_gains() -> HorizontalGains:
     return HorizontalGains(kp, ki, kd, saturation_anti_windup=False)
 
 
-def default_horizontal_gains() -> HorizontalGains:
-    """:func:`paper_horizontal_gains` whose integral may use all the tilt (30°, about
-    three times what a 10 m/s wind needs), frozen while the tilt saturates."""
-    g = paper_horizontal_gains()
-    limit = HORIZONTAL_INTEGRAL_AUTHORITY_G * 9.81 / g.ki_1_s3
-    return replace(g, integral_max_m_s=limit, saturation_anti_windup=True)
+def default_horizontal_gains(
+    attitude_gain_1_s: float | None = None,
+    spec: OuterLoopSpec = OuterLoopSpec(),
+    airframe: Airframe | None = None,
+) -> HorizontalGains:
+    """The horizontal PID of ``spec`` (ω_n = 1.26 rad/s for the default K = 4.5 s⁻¹), its
+    integral allowed all the tilt (30°, the tilt a 10 m/s wind needs about three times
+    over), frozen while the tilt saturates, with the north/east observer bounded by the
+    horizontal acceleration that tilt gives at the largest vertical load."""
+    k_att = _attitude_gain(airframe, attitude_gain_1_s)
+    w = spec.horizontal_bandwidth_fraction * k_att
+    kp, ki, kd = design_pid_double_integrator(
+        w, spec.horizontal_damping, spec.integral_pole_fraction * w
+    )
+    g = 9.81 if airframe is None else airframe.gravity_m_s2
+    tilt_max = HorizontalGains.tilt_max_rad
+    return HorizontalGains(
+        kp,
+        ki,
+        kd,
+        integral_max_m_s=HORIZONTAL_INTEGRAL_AUTHORITY_G * g / ki if ki > 0 else 2.0,
+        saturation_anti_windup=True,
+        observer_bandwidth_rad_s=spec.observer_bandwidth_fraction * k_att,
+        observer_max_m_s2=(1.0 + ALTITUDE_INTEGRAL_AUTHORITY_G) * g * math.tan(tilt_max),
+    )
 
 
 def drag_feedforward_coefficients(
@@ -252,6 +350,81 @@ def drag_feedforward_coefficients(
     return (k_h, k_h, k_v), (cx / m, cy / m, cz / m)
 
 
+# The outer loops' disturbance observer. The vehicle's velocity obeys
+#     v̇ = a_thrust + g e_d + a_drag(v) + d,
+# a_thrust the acceleration of the thrust actually applied (the command through the motor
+# lag, along the measured body z), a_drag the still-air drag the feedforward models, d all
+# else: wind, a mass or thrust-map error. A Luenberger observer on v with both poles at
+# −ω_o estimates d, and the loops subtract it from their acceleration command, so a gust is
+# met at the observer's bandwidth rather than the position loop's (incremental nonlinear
+# dynamic inversion on the outer loop, Smeur, de Croon & Chu, JGCD 2016, does the same with
+# a measured acceleration; PX4 leaves the job to its velocity integrator). The estimate is
+# clamped so it never asks more than the loops may give (its anti-windup); the PID
+# integrators stay for what the observer's model misses. Off (ω_o = 0) in the papers' gains.
+
+
+def observer_step(
+    vh0: float,
+    vh1: float,
+    vh2: float,
+    d0: float,
+    d1: float,
+    d2: float,
+    thrust_applied_n: float,
+    thrust_cmd_n: float,
+    v0: float,
+    v1: float,
+    v2: float,
+    qw: float,
+    qx: float,
+    qy: float,
+    qz: float,
+    dt_s: float,
+    bw_horizontal_rad_s: float,
+    bw_vertical_rad_s: float,
+    max_horizontal_m_s2: float,
+    max_vertical_m_s2: float,
+    mass_kg: float,
+    gravity_m_s2: float,
+    motor_tau_s: float,
+    lin0: float,
+    lin1: float,
+    lin2: float,
+    quad0: float,
+    quad1: float,
+    quad2: float,
+) -> tuple[float, float, float, float, float, float, float]:
+    """One observer step on plain floats (the batch engine compiles this same function):
+    (velocity estimate, disturbance estimate, thrust applied) after ``dt_s``."""  # fmt: skip
+    # The command reaches the rotors through their lag; the estimate must not see the lag
+    # as a disturbance.
+    k_lag = 1.0 if motor_tau_s <= 0.0 else min(1.0, dt_s / motor_tau_s)
+    t_n = thrust_applied_n + k_lag * (thrust_cmd_n - thrust_applied_n)
+    f_m = t_n / mass_kg
+    zb0 = 2.0 * (qx * qz + qw * qy)
+    zb1 = 2.0 * (qy * qz - qw * qx)
+    zb2 = qw * qw - qx * qx - qy * qy + qz * qz
+    speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    l1h = 2.0 * bw_horizontal_rad_s
+    l2h = bw_horizontal_rad_s * bw_horizontal_rad_s
+    l1v = 2.0 * bw_vertical_rad_s
+    l2v = bw_vertical_rad_s * bw_vertical_rad_s
+    e0 = v0 - vh0
+    e1 = v1 - vh1
+    e2 = v2 - vh2
+    a0 = -f_m * zb0 - (lin0 + quad0 * speed) * v0
+    a1 = -f_m * zb1 - (lin1 + quad1 * speed) * v1
+    a2 = -f_m * zb2 - (lin2 + quad2 * speed) * v2 + gravity_m_s2
+    vh0 = vh0 + dt_s * (a0 + d0 + l1h * e0)
+    vh1 = vh1 + dt_s * (a1 + d1 + l1h * e1)
+    vh2 = vh2 + dt_s * (a2 + d2 + l1v * e2)
+    # Clamped (the observer's anti-windup); no helper call so numba compiles this alone.
+    d0 = min(max(d0 + dt_s * l2h * e0, -max_horizontal_m_s2), max_horizontal_m_s2)
+    d1 = min(max(d1 + dt_s * l2h * e1, -max_horizontal_m_s2), max_horizontal_m_s2)
+    d2 = min(max(d2 + dt_s * l2v * e2, -max_vertical_m_s2), max_vertical_m_s2)
+    return vh0, vh1, vh2, d0, d1, d2, t_n
+
+
 def tilt_from_accel(
     acc_north_m_s2: float, acc_east_m_s2: float, yaw_rad: float, gravity_m_s2: float = 9.81
 ) -> tuple[float, float]:
@@ -260,6 +433,19 @@ def tilt_from_accel(
     a_fwd = c * acc_north_m_s2 + s * acc_east_m_s2
     a_right = -s * acc_north_m_s2 + c * acc_east_m_s2
     return a_right / gravity_m_s2, -a_fwd / gravity_m_s2
+
+
+def tilt_from_accel_with_lift(
+    acc_north_m_s2: float, acc_east_m_s2: float, yaw_rad: float, lift_m_s2: float
+) -> tuple[float, float]:
+    """(roll, pitch) in rad giving (a_n, a_e) when the thrust's vertical part is ``lift_m_s2``
+    (gravity plus the steady vertical load the observer carries): each axis by its tangent,
+    as the thrust-vector inversion gives it for one axis at a time. Eq. 32's a/g takes a
+    20° wind tilt with 3 m/s² of inflow load for 30 % too little acceleration."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    a_fwd = c * acc_north_m_s2 + s * acc_east_m_s2
+    a_right = -s * acc_north_m_s2 + c * acc_east_m_s2
+    return math.atan2(a_right, lift_m_s2), -math.atan2(a_fwd, lift_m_s2)
 
 
 def thrust_vector_to_attitude(
@@ -344,8 +530,10 @@ class HorizontalPositionController:
         dt_s: float,
         vel_ref_ne_m_s: tuple[float, float] = (0.0, 0.0),
         acc_ff_ne_m_s2: tuple[float, float] = (0.0, 0.0),
+        lift_m_s2: float | None = None,
     ) -> tuple[float, float]:
-        """Desired (roll, pitch) in rad, each saturated to ±tilt_max_rad."""
+        """Desired (roll, pitch) in rad, each saturated to ±tilt_max_rad. ``lift_m_s2``
+        given: the tilt by :func:`tilt_from_accel_with_lift` instead of eq. 32."""
         lim = self.gains.tilt_max_rad
         if not self.gains.saturation_anti_windup:
             a_n, a_e = self.accel_cmd(
@@ -363,7 +551,10 @@ class HorizontalPositionController:
             errs[i] = _sat(raw, emax)
             clipped[i] = abs(raw) > emax
             acc[i] = acc_ff_ne_m_s2[i] + pid.output(errs[i], vel_ref_ne_m_s[i] - vel_ne_m_s[i])
-        roll, pitch = tilt_from_accel(acc[0], acc[1], yaw_rad, self.gravity_m_s2)
+        if lift_m_s2 is None:
+            roll, pitch = tilt_from_accel(acc[0], acc[1], yaw_rad, self.gravity_m_s2)
+        else:
+            roll, pitch = tilt_from_accel_with_lift(acc[0], acc[1], yaw_rad, lift_m_s2)
         if self.limit_total_tilt:
             saturated = math.hypot(roll, pitch) > lim
         else:
@@ -406,24 +597,61 @@ class PositionController:
     ) -> None:
         self.airframe = airframe
         g = airframe.gravity_m_s2
+        # Unless told, the default design (its attitude gain from the rate design: scipy).
+        if altitude_gains is None:
+            altitude_gains = default_altitude_gains(airframe)
+        if horizontal_gains is None:
+            horizontal_gains = default_horizontal_gains(airframe=airframe)
         self.altitude = AltitudeController(
-            default_altitude_gains(airframe) if altitude_gains is None else altitude_gains,
+            altitude_gains,
             airframe.mass_kg,
             g,
         )
-        self.horizontal = HorizontalPositionController(
-            default_horizontal_gains() if horizontal_gains is None else horizontal_gains, g
-        )
+        self.horizontal = HorizontalPositionController(horizontal_gains, g)
         self.exact_tilt = exact_tilt
         # Tilt about the yaw setpoint rather than the measured yaw (``StackConfig``).
         self.tilt_about_yaw_setpoint = False
         self._last_yaw_sp_rad: float | None = None
         self.drag_ff_lin_1_s, self.drag_ff_quad_1_m = drag_feedforward_coefficients(airframe)
+        # The observer's own copy of the drag model: what it models it leaves to the
+        # feedforward, the rest (wind, model error) it estimates.
+        self.observer_drag_lin_1_s, self.observer_drag_quad_1_m = (
+            self.drag_ff_lin_1_s,
+            self.drag_ff_quad_1_m,
+        )
+        # Observer memory: velocity estimate, disturbance estimate, the thrust applied.
+        self._vel_hat_m_s: list[float] | None = None
+        self.disturbance_ned_m_s2 = [0.0, 0.0, 0.0]
+        self._thrust_applied_n = airframe.weight_n
+        self._thrust_cmd_n = airframe.weight_n
 
     def reset(self) -> None:
         self.altitude.reset()
         self.horizontal.reset()
         self._last_yaw_sp_rad = None
+        self._vel_hat_m_s = None
+        self.disturbance_ned_m_s2 = [0.0, 0.0, 0.0]
+        self._thrust_applied_n = self.airframe.weight_n
+        self._thrust_cmd_n = self.airframe.weight_n
+
+    def _observe(self, vel_ned_m_s: np.ndarray, q_wxyz: np.ndarray, dt_s: float) -> None:
+        """One step of the disturbance observer (``observer_step``)."""
+        ga, gh = self.altitude.gains, self.horizontal.gains
+        v0, v1, v2 = float(vel_ned_m_s[0]), float(vel_ned_m_s[1]), float(vel_ned_m_s[2])
+        if self._vel_hat_m_s is None:
+            self._vel_hat_m_s = [v0, v1, v2]
+        af = self.airframe
+        vh, d = self._vel_hat_m_s, self.disturbance_ned_m_s2
+        lin, quad = self.observer_drag_lin_1_s, self.observer_drag_quad_1_m
+        qw, qx, qy, qz = (float(x) for x in q_wxyz)
+        out = observer_step(
+            vh[0], vh[1], vh[2], d[0], d[1], d[2], self._thrust_applied_n, self._thrust_cmd_n,
+            v0, v1, v2, qw, qx, qy, qz, dt_s, gh.observer_bandwidth_rad_s,
+            ga.observer_bandwidth_rad_s, gh.observer_max_m_s2, ga.observer_max_m_s2,
+            af.mass_kg, af.gravity_m_s2, af.motor_tau_s,
+            lin[0], lin[1], lin[2], quad[0], quad[1], quad[2],
+        )  # fmt: skip
+        vh[0], vh[1], vh[2], d[0], d[1], d[2], self._thrust_applied_n = out
 
     def _with_drag(
         self, vel_ref_ned_m_s: tuple[float, ...], acc_ref_ned_m_s2: tuple[float, ...]
@@ -456,6 +684,11 @@ class PositionController:
         vr = tuple(0.0 if math.isnan(float(x)) else float(x) for x in vr)
         ar = tuple(0.0 if math.isnan(float(x)) else float(x) for x in ar)
         ar = self._with_drag(vr, ar)
+        observe_h = self.horizontal.gains.observer_bandwidth_rad_s > 0.0
+        if observe_h or self.altitude.gains.observer_bandwidth_rad_s > 0.0:
+            self._observe(v, estimate.q_wxyz, dt_s)
+            d = self.disturbance_ned_m_s2
+            ar = (ar[0] - d[0], ar[1] - d[1], ar[2] - d[2])
         yaw_rate_ff = 0.0 if setpoint.yaw_rate_rad_s is None else float(setpoint.yaw_rate_rad_s)
         if math.isnan(yaw_rate_ff):
             yaw_rate_ff = 0.0
@@ -478,16 +711,21 @@ class PositionController:
             roll_sp, pitch_sp = setpoint.tilt_rp_rad
             roll_sp, pitch_sp = hor.limit_tilt(float(roll_sp), float(pitch_sp))
             thrust = altitude_thrust(math.cos(roll_sp) * math.cos(pitch_sp))
+            self._thrust_cmd_n = thrust
             return AttitudeTarget(roll_sp, pitch_sp, yaw_sp, thrust, yaw_rate_ff)
 
         pos_ne = (float(p[0]), float(p[1]))
         vel_ne = (float(v[0]), float(v[1]))
         ref_ne = (float(pr[0]), float(pr[1]))
         if not self.exact_tilt:
+            lift = None
+            if observe_h:
+                lift = max(0.5 * g, g + self.disturbance_ned_m_s2[2])
             roll_sp, pitch_sp = hor.update(
-                pos_ne, vel_ne, yaw_tilt, ref_ne, dt_s, (vr[0], vr[1]), (ar[0], ar[1])
+                pos_ne, vel_ne, yaw_tilt, ref_ne, dt_s, (vr[0], vr[1]), (ar[0], ar[1]), lift
             )
             thrust = altitude_thrust(math.cos(roll_m) * math.cos(pitch_m))
+            self._thrust_cmd_n = thrust
             return AttitudeTarget(roll_sp, pitch_sp, yaw_sp, thrust, yaw_rate_ff)
 
         a_n, a_e = hor.accel_cmd(pos_ne, vel_ne, ref_ne, dt_s, (vr[0], vr[1]), (ar[0], ar[1]))
@@ -511,4 +749,5 @@ class PositionController:
             ar[2],
             math.cos(roll_sp) * math.cos(pitch_sp),
         )
+        self._thrust_cmd_n = thrust
         return AttitudeTarget(roll_sp, pitch_sp, yaw_sp, thrust, yaw_rate_ff)

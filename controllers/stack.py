@@ -35,7 +35,11 @@ from controllers.attitude import (
 )
 from controllers.frames import euler_to_quat, quat_to_euler
 from controllers.mixer import WrenchMixer
-from controllers.position import PositionController
+from controllers.position import (
+    PositionController,
+    default_altitude_gains,
+    default_horizontal_gains,
+)
 from controllers.rate import IvaRateController, PidRateController, RateController, RateGains
 from controllers.setpoints import (
     AttitudeSetpoint,
@@ -124,7 +128,14 @@ class FlightStack:
         self.attitude_pd = AttitudePD(default_attitude_pd_gains(airframe))
         self._mpc_config = mpc_config
         self._mpc: AttitudeMPC | None = None
-        self.position = PositionController(airframe, exact_tilt=self.config.exact_tilt)
+        # The outer loops are designed relative to the attitude loop they wrap (OuterLoopSpec).
+        k_att = attitude_p_gains.k_1_s[0]
+        self.position = PositionController(
+            airframe,
+            default_altitude_gains(airframe, k_att),
+            default_horizontal_gains(k_att, airframe=airframe),
+            exact_tilt=self.config.exact_tilt,
+        )
         self.position.tilt_about_yaw_setpoint = _tilt_about_yaw_setpoint(self.config)
         self.mixer = WrenchMixer(airframe)
         self.iva = InverseActuator(airframe, self.config.voltage_compensation)

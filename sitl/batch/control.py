@@ -21,6 +21,7 @@ import numpy as np
 
 from controllers.attitude import reduced_attitude_split
 from controllers.mixer import decoupling_matrices
+from controllers.position import observer_step
 from controllers.stack import AttitudeLaw, FlightStack, RateLaw
 from sitl.plant import NO_REFCOUNT
 
@@ -71,7 +72,16 @@ _C_HOR_TOTAL_TILT = 78
 _C_HOR_G = 79
 _C_POS_G = 80
 _C_TS = 81
-CTRL_PARAMS_SIZE = 82
+# The outer loops' disturbance observer (controllers.position.observer_step).
+_C_OBS_BW_H = 82
+_C_OBS_BW_V = 83
+_C_OBS_MAX_H = 84
+_C_OBS_MAX_V = 85
+_C_MOTOR_TAU = 86
+_C_DRAG_LIN = 87  # 3: north, east, down
+_C_DRAG_QUAD = 90  # 3
+_C_WEIGHT = 93
+CTRL_PARAMS_SIZE = 94
 
 # --- controller memory (one row per vehicle) ---------------------------------------
 _S_I = 0  # 3: rate PID integrators
@@ -83,7 +93,12 @@ _S_ALT_I = 15
 _S_HOR_I = 16  # 2: north, east
 _S_YAW_SP = 18
 _S_HAS_YAW_SP = 19
-CTRL_STATE_SIZE = 20
+_S_OBS_VH = 20  # 3: velocity estimate
+_S_OBS_D = 23  # 3: disturbance estimate
+_S_OBS_T_APPLIED = 26
+_S_OBS_T_CMD = 27
+_S_OBS_INIT = 28  # 1 once the observer has started
+CTRL_STATE_SIZE = 29
 
 
 class BatchStackError(ValueError):
@@ -158,6 +173,15 @@ def pack_stack(stack: FlightStack) -> np.ndarray:
     c[_C_HOR_G] = hor.gravity_m_s2
     c[_C_POS_G] = af.gravity_m_s2
     c[_C_TS] = cfg.ts_s
+    pc = stack.position
+    c[_C_OBS_BW_H] = gh.observer_bandwidth_rad_s
+    c[_C_OBS_BW_V] = ga.observer_bandwidth_rad_s
+    c[_C_OBS_MAX_H] = gh.observer_max_m_s2
+    c[_C_OBS_MAX_V] = ga.observer_max_m_s2
+    c[_C_MOTOR_TAU] = af.motor_tau_s
+    c[_C_DRAG_LIN : _C_DRAG_LIN + 3] = pc.observer_drag_lin_1_s
+    c[_C_DRAG_QUAD : _C_DRAG_QUAD + 3] = pc.observer_drag_quad_1_m
+    c[_C_WEIGHT] = af.weight_n
     return c
 
 
@@ -171,8 +195,9 @@ def _sat(x, lim):  # pragma: no cover - jitted
     return lim if x > lim else (-lim if x < -lim else x)
 
 
-# The attitude-P's tilt/yaw split is compiled from the controllers' own source, so the
-# batch and the single vehicle cannot drift apart.
+# The outer loops' observer and the attitude-P's tilt/yaw split are compiled from the
+# controllers' own source, so the batch and the single vehicle cannot drift apart.
+_observer_step = numba.njit(cache=True, **NO_REFCOUNT, inline="always")(observer_step)
 _reduced_attitude_split = numba.njit(cache=True, **NO_REFCOUNT, inline="always")(
     reduced_attitude_split
 )
@@ -246,6 +271,39 @@ def stack_update(c, s, pos, vel, q, rate, battery_v, sp, out):  # pragma: no cov
     sn = max(-1.0, min(1.0, 2 * (qw * qy - qz * qx)))
     pitch_m = math.asin(sn)
     yaw_m = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    # --- disturbance observer (PositionController._observe) -------------------------
+    if s[_S_OBS_INIT] < 0.5:
+        s[_S_OBS_VH] = vel[0]
+        s[_S_OBS_VH + 1] = vel[1]
+        s[_S_OBS_VH + 2] = vel[2]
+        s[_S_OBS_T_APPLIED] = c[_C_WEIGHT]
+        s[_S_OBS_T_CMD] = c[_C_WEIGHT]
+        s[_S_OBS_INIT] = 1.0
+    observe_h = c[_C_OBS_BW_H] > 0.0
+    if observe_h or c[_C_OBS_BW_V] > 0.0:
+        o = _observer_step(
+            s[_S_OBS_VH], s[_S_OBS_VH + 1], s[_S_OBS_VH + 2],
+            s[_S_OBS_D], s[_S_OBS_D + 1], s[_S_OBS_D + 2],
+            s[_S_OBS_T_APPLIED], s[_S_OBS_T_CMD], vel[0], vel[1], vel[2], qw, qx, qy, qz, dt,
+            c[_C_OBS_BW_H], c[_C_OBS_BW_V], c[_C_OBS_MAX_H], c[_C_OBS_MAX_V],
+            c[_C_ALT_MASS], c[_C_POS_G], c[_C_MOTOR_TAU],
+            c[_C_DRAG_LIN], c[_C_DRAG_LIN + 1], c[_C_DRAG_LIN + 2],
+            c[_C_DRAG_QUAD], c[_C_DRAG_QUAD + 1], c[_C_DRAG_QUAD + 2],
+        )  # fmt: skip
+        s[_S_OBS_VH] = o[0]
+        s[_S_OBS_VH + 1] = o[1]
+        s[_S_OBS_VH + 2] = o[2]
+        s[_S_OBS_D] = o[3]
+        s[_S_OBS_D + 1] = o[4]
+        s[_S_OBS_D + 2] = o[5]
+        s[_S_OBS_T_APPLIED] = o[6]
+        ff0 = 0.0 - o[3]
+        ff1 = 0.0 - o[4]
+        ff2 = 0.0 - o[5]
+    else:
+        ff0 = 0.0
+        ff1 = 0.0
+        ff2 = 0.0
     yaw_rate_ff = 0.0
     yaw_sp = sp[3]
     if math.isnan(yaw_sp):
@@ -270,20 +328,20 @@ def stack_update(c, s, pos, vel, q, rate, battery_v, sp, out):  # pragma: no cov
         raw0 = 0.0 if math.isnan(ref0) else ref0 - pos[0]
         err0 = _sat(raw0, emax)
         clip0 = abs(raw0) > emax
-        acc0 = 0.0 + (kp * err0 + ki * s[_S_HOR_I] + kd * (0.0 - vel[0]))
+        acc0 = ff0 + (kp * err0 + ki * s[_S_HOR_I] + kd * (0.0 - vel[0]))
         ref1 = sp[1]
         raw1 = 0.0 if math.isnan(ref1) else ref1 - pos[1]
         err1 = _sat(raw1, emax)
         clip1 = abs(raw1) > emax
-        acc1 = 0.0 + (kp * err1 + ki * s[_S_HOR_I + 1] + kd * (0.0 - vel[1]))
+        acc1 = ff1 + (kp * err1 + ki * s[_S_HOR_I + 1] + kd * (0.0 - vel[1]))
     else:
         ref0 = sp[0]
         err0 = 0.0 if math.isnan(ref0) else _sat(ref0 - pos[0], emax)
-        acc0 = 0.0 + (kp * err0 + ki * s[_S_HOR_I] + kd * (0.0 - vel[0]))
+        acc0 = ff0 + (kp * err0 + ki * s[_S_HOR_I] + kd * (0.0 - vel[0]))
         s[_S_HOR_I] = _sat(s[_S_HOR_I] + err0 * dt, imax)
         ref1 = sp[1]
         err1 = 0.0 if math.isnan(ref1) else _sat(ref1 - pos[1], emax)
-        acc1 = 0.0 + (kp * err1 + ki * s[_S_HOR_I + 1] + kd * (0.0 - vel[1]))
+        acc1 = ff1 + (kp * err1 + ki * s[_S_HOR_I + 1] + kd * (0.0 - vel[1]))
         s[_S_HOR_I + 1] = _sat(s[_S_HOR_I + 1] + err1 * dt, imax)
         clip0 = False
         clip1 = False
@@ -293,8 +351,14 @@ def stack_update(c, s, pos, vel, q, rate, battery_v, sp, out):  # pragma: no cov
     sy = math.sin(yaw_sp)
     a_fwd = cy * acc0 + sy * acc1
     a_right = -sy * acc0 + cy * acc1
-    roll_sp = a_right / g_h
-    pitch_sp = -a_fwd / g_h
+    if observe_h and c[_C_HOR_SAT_AW] > 0.5:
+        # tilt_from_accel_with_lift: the observer's vertical load in the thrust's lift
+        lift = max(0.5 * c[_C_POS_G], c[_C_POS_G] + s[_S_OBS_D + 2])
+        roll_sp = math.atan2(a_right, lift)
+        pitch_sp = -math.atan2(a_fwd, lift)
+    else:
+        roll_sp = a_right / g_h
+        pitch_sp = -a_fwd / g_h
     if c[_C_HOR_SAT_AW] > 0.5:
         if total_tilt:
             saturated = math.hypot(roll_sp, pitch_sp) > lim
@@ -318,7 +382,7 @@ def stack_update(c, s, pos, vel, q, rate, battery_v, sp, out):  # pragma: no cov
     cos_tilt = math.cos(roll_m) * math.cos(pitch_m)
     ref_d = sp[2]
     e = 0.0 if math.isnan(ref_d) else _sat(ref_d - pos[2], c[_C_ALT_E_MAX])
-    a_down = 0.0 + (c[_C_ALT_KP] * e + c[_C_ALT_KI] * s[_S_ALT_I] + c[_C_ALT_KD] * (0.0 - vel[2]))
+    a_down = ff2 + (c[_C_ALT_KP] * e + c[_C_ALT_KI] * s[_S_ALT_I] + c[_C_ALT_KD] * (0.0 - vel[2]))
     thrust_n = c[_C_ALT_MASS] * (c[_C_ALT_G] - a_down)
     if c[_C_ALT_TILT_COMP] > 0.5:
         thrust_n /= max(cos_tilt, c[_C_ALT_MIN_COS])
@@ -331,6 +395,7 @@ def stack_update(c, s, pos, vel, q, rate, battery_v, sp, out):  # pragma: no cov
         if e > 0.0:
             e = 0.0
     s[_S_ALT_I] = _sat(s[_S_ALT_I] + e * dt, c[_C_ALT_I_MAX])
+    s[_S_OBS_T_CMD] = thrust_n
 
     # --- attitude-P (FlightStack._attitude, AttitudeP.update) ---------------------
     thrust_01 = thrust_n / c[_C_F_MAX_TOTAL]

@@ -207,6 +207,10 @@ def _fly(  # pragma: no cover - jitted
 _SCRATCH = _STEP_SCRATCH + 26
 
 
+# numba's on-disk cache of a kernel is keyed on its own file only, not on the kernels it
+# inlines from sitl/batch/control.py and controllers/: a change there must also change this
+# file (or clear __pycache__), or a checkout keeps flying the stale stack. Last: the outer
+# loops' disturbance observer and the attitude-P's tilt/yaw split.
 @numba.njit(cache=True, parallel=True)
 def _run_kernel(  # pragma: no cover - jitted
     x,
