@@ -12,6 +12,7 @@ from sitl.scenarios import ScenarioConfig, ScenarioError, get_scenario
 from sitl.scenarios.base import _plain
 from sitl.scenarios.robustness import (
     DEAD_MOTOR,
+    LEAD_IN_S,
     Cell,
     default_grid,
     plant_airframe,
@@ -79,3 +80,23 @@ def test_bad_option_is_a_clear_error() -> None:
     sc = get_scenario("robustness")
     with pytest.raises(ScenarioError, match="stacks"):
         sc.run(ScenarioConfig(duration_s=1.0, options={"stacks": "nope"}))
+
+
+def test_bad_wind_start_is_a_clear_error() -> None:
+    sc = get_scenario("robustness")
+    with pytest.raises(ScenarioError, match="wind_start"):
+        sc.run(ScenarioConfig(duration_s=1.0, options={"wind_start": "gusty"}))
+
+
+def test_a_trimmed_start_meets_the_wind_before_the_helix_and_measures_the_helix_only() -> None:
+    """Hovering in the wind first, the vehicle starts the helix trimmed: the excursion of a
+    wind switched on at full strength at t = 0 is gone from the measured flight."""
+    af = load_airframe("default")
+    steady = Cell("wind", "10m/s-steady", wind_m_s=10.0)
+    step = run_cell(af, "default", "helix", steady, 0)
+    trimmed = run_cell(af, "default", "helix", steady, 0, lead_in_s=LEAD_IN_S)
+    assert not step["loss_of_control"] and not trimmed["loss_of_control"]
+    assert trimmed["max_error_m"] < 0.7 * step["max_error_m"], (trimmed, step)
+    assert trimmed["rms_error_m"] < step["rms_error_m"]
+    with pytest.raises(ScenarioError, match="lead_in_s"):
+        run_cell(af, "default", "helix", steady, 0, lead_in_s=-1.0)

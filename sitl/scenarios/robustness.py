@@ -63,6 +63,12 @@ HELIX = Helix()
 HELIX_TAIL_S = 4.0
 THL_END_S = TAKEOFF_HOVER_LAND_WAYPOINTS[-2][0]  # touchdown: the last motion ends here
 THL_TAIL_S = 3.0
+# ``wind_start=trimmed``: the vehicle hovers this long at the start point in the cell's
+# wind before the trajectory starts, as a real vehicle taking off in steady wind would;
+# only the trajectory is measured. ``step`` (the default): the wind is switched on at full
+# strength at t = 0 on a vehicle trimmed for still air.
+WIND_STARTS = ("step", "trimmed")
+LEAD_IN_S = 10.0
 TARGET_HELIX_RMS_STILL_M = 0.05
 TARGET_HELIX_RMS_WIND_M = 0.3
 TARGET_STEP_OVERSHOOT = 0.10
@@ -179,10 +185,24 @@ def _settling(t_s: np.ndarray, euler_rad: np.ndarray, t_end_s: float) -> dict[st
 
 
 def run_cell(
-    nominal: Airframe, stack_name: str, trajectory: str, cell: Cell, seed: int = 0
+    nominal: Airframe,
+    stack_name: str,
+    trajectory: str,
+    cell: Cell,
+    seed: int = 0,
+    lead_in_s: float = 0.0,
 ) -> dict[str, Any]:
-    """Fly one stack on one trajectory in one cell; plain metrics out."""
-    ref, t_end_s, duration_s = _reference(trajectory)
+    """Fly one stack on one trajectory in one cell; plain metrics out. ``lead_in_s``: hover
+    that long at the start point first (see ``WIND_STARTS``); the metrics start after it,
+    the loss-of-control flag covers the whole flight."""
+    if not (math.isfinite(lead_in_s) and lead_in_s >= 0.0):
+        raise ScenarioError(f"lead_in_s must be finite and >= 0, got {lead_in_s}")
+    traj_ref, traj_end_s, traj_duration_s = _reference(trajectory)
+
+    def ref(t_s: float) -> Any:
+        return traj_ref(max(0.0, t_s - lead_in_s))
+
+    t_end_s, duration_s = traj_end_s + lead_in_s, traj_duration_s + lead_in_s
     plant = Plant(plant_airframe(nominal, cell), BatteryConfig(fixed_voltage_v=cell.voltage_v))
     stack = build_stack(stack_name, nominal)
 
@@ -204,11 +224,17 @@ def run_cell(
     # A diverged state is a loss of control, reported below, not an error.
     with np.errstate(all="ignore"), contextlib.suppress(ValueError, ArithmeticError):
         sim.run_for(duration_s, rec)
-    r = rec.trimmed()
-    pos = r.state[:, I_POS]
-    finite = bool(np.all(np.isfinite(r.state))) and len(r.t_s) > 0
+    whole = rec.trimmed()
+    finite = bool(np.all(np.isfinite(whole.state))) and len(whole.t_s) > 0
     if not finite:
         return {"loss_of_control": True, "diverged": True}
+    q_all = whole.state[:, I_QUAT]
+    tilt_all = np.arccos(np.clip(1.0 - 2.0 * (q_all[:, 1] ** 2 + q_all[:, 2] ** 2), -1.0, 1.0))
+    lost_in_lead_in = bool(tilt_all[whole.t_s < lead_in_s].max(initial=0.0) > LOC_TILT_RAD)
+    keep = whole.t_s >= lead_in_s
+    r = Recorder(0)
+    r.t_s, r.state = whole.t_s[keep], whole.state[keep]
+    pos = r.state[:, I_POS]
     refs = np.array([ref(float(t)).pos_ned_m for t in r.t_s])
     err = np.linalg.norm(pos - refs, axis=1)
     q = r.state[:, I_QUAT]
@@ -227,7 +253,9 @@ def run_cell(
         "max_error_m": float(err.max()),
         "max_tilt_deg": math.degrees(max_tilt),
         "impact_speed_m_s": impact,
-        "loss_of_control": bool(max_tilt > LOC_TILT_RAD or impact > LOC_IMPACT_M_S),
+        "loss_of_control": bool(
+            max_tilt > LOC_TILT_RAD or impact > LOC_IMPACT_M_S or lost_in_lead_in
+        ),
         "diverged": False,
     }
     out.update(_settling(r.t_s, euler, t_end_s))
@@ -282,6 +310,13 @@ def _selected(cfg: ScenarioConfig) -> tuple[tuple[str, ...], tuple[str, ...], tu
     return stacks, trajs, tuple(grid[n] for n in cell_names)
 
 
+def _lead_in_s(cfg: ScenarioConfig) -> float:
+    start = str(cfg.options.get("wind_start", "step"))
+    if start not in WIND_STARTS:
+        raise ScenarioError(f"option wind_start={start!r}: choose from {WIND_STARTS}")
+    return LEAD_IN_S if start == "trimmed" else 0.0
+
+
 def _targets(cells: dict[str, dict[str, Any]], step: dict[str, float] | None) -> dict[str, Any]:
     """The default stack's targets, each None when this run did not measure it."""
     d = {k: v for k, v in cells.items() if k.startswith("default|")}
@@ -319,16 +354,20 @@ def _targets(cells: dict[str, dict[str, Any]], step: dict[str, float] | None) ->
 def run_robustness(cfg: ScenarioConfig) -> ScenarioResult:
     af = scenario_airframe(cfg, "default")
     stacks, trajs, cells = _selected(cfg)
+    lead_in_s = _lead_in_s(cfg)
     results: dict[str, dict[str, Any]] = {}
     simulated = 0.0
     for stack in stacks:
         for traj in trajs:
             for cell in cells:
-                results[f"{stack}|{traj}|{cell.name}"] = run_cell(af, stack, traj, cell, cfg.seed)
-                simulated += _reference(traj)[2]
+                results[f"{stack}|{traj}|{cell.name}"] = run_cell(
+                    af, stack, traj, cell, cfg.seed, lead_in_s
+                )
+                simulated += _reference(traj)[2] + lead_in_s
     step = attitude_step(af, "default") if "default" in stacks else None
     metrics: dict[str, Any] = {
         "grid": "one-factor-at-a-time around nominal",
+        "wind_start": "trimmed" if lead_in_s > 0 else "step",
         "cells": results,
         "targets": _targets(results, step),
     }
