@@ -284,8 +284,13 @@ class AttitudeP:
     approximation).
     """
 
-    def __init__(self, gains: AttitudePGains | None = None) -> None:
+    def __init__(self, gains: AttitudePGains | None = None, tilt_priority: bool = True) -> None:
         self.set_gains(AttitudePGains() if gains is None else gains)
+        # False: the single quaternion error, for a position loop that tilts about the
+        # measured yaw (paper 001's eq. 32 as its simulation ran it): there the target's
+        # thrust axis is not the one the loop meant while a heading error lasts, and moving
+        # straight to it lost the papers' P→IVA-PI with one motor at 70 %.
+        self.tilt_priority = tilt_priority
 
     def set_gains(self, gains: AttitudePGains) -> None:
         self.gains = gains
@@ -304,9 +309,21 @@ class AttitudeP:
         bw, bx, by, bz = (
             q_target_wxyz.tolist() if isinstance(q_target_wxyz, np.ndarray) else q_target_wxyz
         )
+        k, lim = self.gains.k_1_s, self.gains.rate_max_rad_s
+        if not self.tilt_priority:
+            # conj(a) ⊗ b
+            ew = aw * bw + ax * bx + ay * by + az * bz
+            ex = aw * bx - ax * bw - ay * bz + az * by
+            ey = aw * by + ax * bz - ay * bw - az * bx
+            ez = aw * bz - ax * by + ay * bx - az * bw
+            s = 2.0 if ew >= 0.0 else -2.0
+            return (
+                _sat(k[0] * s * ex, lim[0]),
+                _sat(k[1] * s * ey, lim[1]),
+                _sat(k[2] * s * ez + yaw_rate_ff_rad_s, lim[2]),
+            )
         tx, ty, yw, yz = reduced_attitude_split(aw, ax, ay, az, bw, bx, by, bz)
         s = 2.0 if yw >= 0.0 else -2.0
-        k, lim = self.gains.k_1_s, self.gains.rate_max_rad_s
         return (
             _sat(k[0] * 2.0 * tx, lim[0]),
             _sat(k[1] * 2.0 * ty, lim[1]),

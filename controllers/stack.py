@@ -137,6 +137,9 @@ class FlightStack:
             exact_tilt=self.config.exact_tilt,
         )
         self.position.tilt_about_yaw_setpoint = _tilt_about_yaw_setpoint(self.config)
+        # The tilt/yaw split of the attitude-P is right where the thrust axis of the target
+        # is the one the position loop meant, i.e. where it tilts about the yaw setpoint.
+        self.attitude_p.tilt_priority = self.config.tilt_about_yaw_setpoint
         self.mixer = WrenchMixer(airframe)
         self.iva = InverseActuator(airframe, self.config.voltage_compensation)
         self._f_max_total_n = airframe.max_thrust_n()
@@ -172,6 +175,7 @@ class FlightStack:
         if config.exact_tilt != self.config.exact_tilt:
             self.position.exact_tilt = config.exact_tilt
         self.position.tilt_about_yaw_setpoint = _tilt_about_yaw_setpoint(config)
+        self.attitude_p.tilt_priority = config.tilt_about_yaw_setpoint
         self.config = config
         self.reset()
 

@@ -84,3 +84,28 @@ def test_mpc_tiltmax_air_bounds_the_flown_tilt_through_a_heading_change() -> Non
         flown = _max_flown_tilt_deg(20.0, yaw)
         print(f"MPC_TILTMAX_AIR 20°, heading {yaw}: flown {flown:.1f}°")
         assert flown <= 21.0
+
+
+@settings(max_examples=100, deadline=None)
+@given(r=angles, p=angles, y=st.floats(-3.1, 3.1), d=st.floats(-1.0, 1.0), yaw_only=st.booleans())
+def test_pure_tilt_or_pure_yaw_errors_give_the_quaternion_law_rates(r, p, y, d, yaw_only) -> None:
+    gains = AttitudePGains(k_1_s=(6.0, 5.0, 2.0), rate_max_rad_s=(50.0, 50.0, 50.0))
+    split, single = AttitudeP(gains), AttitudeP(gains, tilt_priority=False)
+    q = euler_to_quat(r, p, y)
+    # A rotation about body z, or about an axis in the body x-y plane.
+    c, s = math.cos(d / 2), math.sin(d / 2)
+    offset = [c, 0.0, 0.0, s] if yaw_only else [c, s * 0.8, s * 0.6, 0.0]
+    qd = np.asarray(quat_multiply(q.tolist(), offset))
+    assert np.allclose(split.update(q, qd), single.update(q, qd), atol=1e-9)
+
+
+def test_the_stack_splits_the_error_only_where_it_tilts_about_the_yaw_setpoint() -> None:
+    from controllers.airframe import DEFAULT_AIRFRAME
+    from controllers.stack import FlightStack, StackConfig
+
+    stack = FlightStack(DEFAULT_AIRFRAME, StackConfig())
+    assert stack.attitude_p.tilt_priority
+    # Tilting about the measured yaw (paper 001's eq. 32) the target's thrust axis is not the
+    # one the loop meant during a heading error: there the single quaternion error flies.
+    stack.set_config(StackConfig(tilt_about_yaw_setpoint=False))
+    assert not stack.attitude_p.tilt_priority

@@ -114,7 +114,7 @@ def pack_stack(stack: FlightStack) -> np.ndarray:
         )
     if cfg.exact_tilt:
         raise BatchStackError("the batch engine flies the small-angle position law only")
-    if not stack.position.tilt_about_yaw_setpoint:
+    if not stack.position.tilt_about_yaw_setpoint or not stack.attitude_p.tilt_priority:
         raise BatchStackError("the batch engine tilts about the yaw setpoint only")
     af = stack.airframe
     c = np.zeros(CTRL_PARAMS_SIZE)
