@@ -112,3 +112,53 @@ def _r_body_to_ned(q_wxyz: np.ndarray) -> np.ndarray:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+class ConvergedEstimator:
+    """A ``SensorEstimator`` whose filter has already converged when the flight starts.
+
+    Scenarios that start in the air (the papers' experiments begin from hover) would
+    otherwise fly their first second on a filter still aligning. So before time zero the
+    vehicle is taken to have held ``state0`` still, as a real one hovers on its filter
+    before an experiment: the sensors and the filter run on that state until the filter
+    is ready (at most ``max_preroll_s``), and the scenario's clock continues from there.
+    ``force_ned_n`` of the pre-roll is zero: ``state0`` must be an equilibrium
+    (``Plant.hover_state``, or resting on the ground).
+    """
+
+    def __init__(
+        self, nav: SensorEstimator, state0: np.ndarray, dt_s: float, max_preroll_s: float = 10.0
+    ) -> None:
+        self.nav = nav
+        x = np.array(state0, dtype=float)
+        zero = np.zeros(3)
+        t_s = 0.0
+        while t_s < max_preroll_s and not nav.filter.status().ready:
+            nav.estimate(t_s, x, zero)
+            t_s += dt_s
+        if not nav.filter.status().ready:
+            raise ValueError(
+                f"filter not ready after {max_preroll_s} s on the start state: "
+                f"{nav.filter.status().not_ready_reason}"
+            )
+        self.preroll_s = t_s
+
+    def estimate(self, t_s: float, state: np.ndarray, force_ned_n: np.ndarray) -> VehicleEstimate:
+        est = self.nav.estimate(t_s + self.preroll_s, state, force_ned_n)
+        est.t_s = t_s
+        return est
+
+
+# A scenario's ``source`` option: the simulator's true state or sensors + filter.
+SOURCES = ("truth", "ekf")
+
+
+def estimate_source_option(
+    source: str, plant: Plant, state0: np.ndarray, seed: int, dt_s: float
+) -> ConvergedEstimator | None:
+    """None for ``truth``; for ``ekf`` the sensors seeded by ``seed`` and a converged filter."""
+    if source == "truth":
+        return None
+    if source == "ekf":
+        return ConvergedEstimator(SensorEstimator.from_seed(plant, seed), state0, dt_s)
+    raise ValueError(f"option source={source!r}: choose one of {SOURCES}")

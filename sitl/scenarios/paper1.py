@@ -43,7 +43,7 @@ from sitl.scenarios.base import (
 )
 from sitl.scenarios.plotting import plot_series
 from sitl.scenarios.stacks import paper_stack
-from sitl.sim import Rates, Recorder, Simulation
+from sitl.sim import EstimateSource, Rates, Recorder, Simulation
 
 AXES = ("roll", "pitch", "yaw")
 VOLTAGES_V: dict[str, float] = {"12V": 12.0, "11V": 11.0}
@@ -131,6 +131,8 @@ def fly_rates(
     duration_s: float,
     plant_airframe: Airframe | None = None,
     thrust_01: float | None = None,
+    source: str = "truth",
+    seed: int = 0,
 ) -> RateFlight:
     """Fly a rate reference from hover at a fixed battery voltage, r0 = hover fraction
     unless ``thrust_01`` gives another collective (the vehicle then climbs or sinks; the
@@ -138,6 +140,7 @@ def fly_rates(
 
     The controller is designed on ``airframe``; the plant flies ``plant_airframe``
     (default: the same), which is how a robustness check keeps the design fixed.
+    ``source="ekf"`` flies on the sensors (seeded by ``seed``) and a converged filter.
     """
     plant_af = airframe if plant_airframe is None else plant_airframe
     plant = Plant(plant_af, BatteryConfig(fixed_voltage_v=voltage_v), ground_down_m=None)
@@ -149,7 +152,10 @@ def fly_rates(
         return stack.update(est, RateSetpoint(r0, ref(t_s)))
 
     rates = Rates()
-    sim = Simulation(plant, law, plant.hover_state(START_POS_NED_M), rates=rates)
+    state0 = plant.hover_state(START_POS_NED_M)
+    sim = Simulation(
+        plant, law, state0, rates=rates, estimate_source=filter_source(source, plant, state0, seed)
+    )
     rec = Recorder(round(duration_s * 1e6) // rates.control_period_us)
     sim.run_for(duration_s, rec)
     r = rec.trimmed()
@@ -167,6 +173,29 @@ def _option_float(cfg: ScenarioConfig, key: str, default: float, lo: float, hi: 
     if not (math.isfinite(value) and lo <= value <= hi):
         raise ScenarioError(f"option {key}={value} must lie in [{lo}, {hi}]")
     return value
+
+
+SOURCES = ("truth", "ekf")
+
+
+def option_source(cfg: ScenarioConfig) -> str:
+    """What the flight stack flies on: ``truth`` (default, the reported figures) or ``ekf``."""
+    source = str(cfg.options.get("source", "truth"))
+    if source not in SOURCES:
+        raise ScenarioError(f"option source={source!r}: choose one of {SOURCES}")
+    return source
+
+
+def filter_source(
+    source: str, plant: Plant, state0: np.ndarray, seed: int
+) -> EstimateSource | None:
+    """None on the truth; for ``ekf`` seeded sensors and a filter converged on ``state0``."""
+    if source == "truth":
+        return None
+    # Imported here: a flight on the truth never loads the filter's compiled kernels.
+    from sitl.estimation.navigator import estimate_source_option
+
+    return estimate_source_option(source, plant, state0, seed, Rates().control_period_us * 1e-6)
 
 
 def _option_controllers(cfg: ScenarioConfig) -> tuple[str, ...]:
@@ -196,6 +225,7 @@ def run_rate_step(cfg: ScenarioConfig) -> ScenarioResult:
         else None
     )
     controllers = _option_controllers(cfg)
+    source = option_source(cfg)
     if cfg.duration_s <= STEP_AT_S + 0.1:
         raise ScenarioError(f"duration must exceed {STEP_AT_S + 0.1} s (the step is at 0.5 s)")
     metrics: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
@@ -209,7 +239,8 @@ def run_rate_step(cfg: ScenarioConfig) -> ScenarioResult:
                 rate = [0.0, 0.0, 0.0]
                 rate[axis] = step
                 ref = RateReference([(STEP_AT_S, math.inf, (rate[0], rate[1], rate[2]))])
-                fl = fly_rates(af, ctrl, volts, ref, cfg.duration_s, thrust_01=thrust_01)
+                fl = fly_rates(af, ctrl, volts, ref, cfg.duration_s, thrust_01=thrust_01,
+                               source=source, seed=cfg.seed)  # fmt: skip
                 after = fl.t_s >= STEP_AT_S
                 t_rel = fl.t_s[after] - STEP_AT_S
                 y = fl.rate_frd_rad_s[after, axis]
@@ -466,8 +497,9 @@ def run_table2(cfg: ScenarioConfig) -> ScenarioResult:
     metrics: dict[str, object] = {}
     series: dict[str, np.ndarray] = {}
     final = np.zeros(18)
+    source = option_source(cfg)
     for case, (ctrl, volts) in TABLE2_CASES.items():
-        fl = fly_rates(af, ctrl, volts, ref, cfg.duration_s)
+        fl = fly_rates(af, ctrl, volts, ref, cfg.duration_s, source=source, seed=cfg.seed)
         err = fl.rate_ref_frd_rad_s - fl.rate_frd_rad_s
         du = fl.cmd_unit - u_hover
         row: dict[str, dict[str, float]] = {}

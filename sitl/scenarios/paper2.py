@@ -42,6 +42,7 @@ from sitl.scenarios.base import (
     register,
     scenario_airframe,
 )
+from sitl.scenarios.paper1 import filter_source, option_source
 from sitl.scenarios.plotting import plot_path_3d, plot_series
 from sitl.scenarios.stacks import paper_stack
 from sitl.sim import Rates, Recorder, Simulation
@@ -93,8 +94,11 @@ def fly_reference(
     duration_s: float,
     state0_pos_ned_m: tuple[float, float, float],
     environment: Environment | None,
+    source: str = "truth",
+    seed: int = 0,
 ) -> TrackFlight:
-    """Track ``ref`` with a full flight stack at a fixed 12 V, ground at down = 0."""
+    """Track ``ref`` with a full flight stack at a fixed 12 V, ground at down = 0;
+    ``source="ekf"`` flies on the sensors (seeded by ``seed``) and a converged filter."""
     plant = Plant(airframe, BatteryConfig(fixed_voltage_v=airframe.nominal_voltage_v))
     stack = paper_stack(airframe, stack_config)
 
@@ -106,7 +110,9 @@ def fly_reference(
         return stack.update(est, sp)
 
     rates = Rates()
-    sim = Simulation(plant, law, plant.hover_state(state0_pos_ned_m), environment, rates=rates)
+    state0 = plant.hover_state(state0_pos_ned_m)
+    nav = filter_source(source, plant, state0, seed)
+    sim = Simulation(plant, law, state0, environment, rates=rates, estimate_source=nav)
     rec = Recorder(round(duration_s * 1e6) // rates.control_period_us)
     sim.run_for(duration_s, rec)
     r = rec.trimmed()
@@ -143,8 +149,10 @@ def _run_tracking(
     metrics: dict[str, object] = {}
     series: dict[str, np.ndarray] = {}
     final = np.zeros(18)
+    source = option_source(cfg)
     for stack in _option_stacks(cfg):
-        fl = fly_reference(af, STACKS[stack], ref, cfg.duration_s, start_pos, environment)
+        fl = fly_reference(af, STACKS[stack], ref, cfg.duration_s, start_pos, environment,
+                           source=source, seed=cfg.seed)  # fmt: skip
         metrics[stack] = fl.metrics()
         series["t_s"] = fl.t_s
         series["pos_ref_ned_m"] = fl.pos_ref_ned_m
