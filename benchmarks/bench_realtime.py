@@ -10,12 +10,14 @@ rotor aerodynamics and with them switched off (batches alternated). RotorPy: its
 ``Environment`` defaults (100 Hz ``sim_rate``, SE3 controller, Crazyflie
 parameters, ``HoverTraj``). Each figure is the best of ``--repeat`` runs
 (simulated seconds per wall second); the machine is shared, so the best run is
-the least disturbed one.
+the least disturbed one. Last, the simulated time the ``sitl run`` vehicle needs from
+start until it is ready to arm, on its navigation filter and on the truth.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import numpy as np
@@ -35,6 +37,19 @@ def ours(sim_s: float, repeat: int, name: str, options: dict[str, str] | None = 
         scenario.run(ScenarioConfig(duration_s=sim_s, options=opts))
         best = max(best, sim_s / (time.perf_counter() - t0))
     return best
+
+
+def ready_to_arm_s(est: int, limit_s: float = 30.0) -> float:
+    """Simulated seconds from start until the vehicle of ``sitl run`` reports itself
+    ready to arm (SYS_STATUS's pre-arm bit, what MAVSDK's ``health.is_armable`` reads)."""
+    from sitl.vehicle import SitlVehicle, VehicleConfig
+
+    v = SitlVehicle(VehicleConfig(params={"SIM_EST": est}))
+    while v.t_s < limit_s:
+        v.step()
+        if v.autopilot.status().prearm_ok:
+            return v.t_s
+    return math.inf
 
 
 def plant_step_us(airframes: list[Airframe], repeat: int, n: int = 10000) -> list[float]:
@@ -107,6 +122,9 @@ def main() -> None:
     if args.scenario == "hover":
         ekf = ours(args.sim_seconds, args.repeat, "hover", {"source": "ekf"})
         print(f"ours   hover on sensors + EKF (same loop):    {ekf:8.1f}x real time")
+    for est, label in ((1, "navigation filter (default)"), (0, "truth")):
+        ready_s = ready_to_arm_s(est)
+        print(f"sitl run vehicle ready to arm on the {label}: {ready_s:6.2f} s simulated")
     aero_us, plain_us = plant_step_us(
         [DEFAULT_AIRFRAME, DEFAULT_AIRFRAME.without_aerodynamics()], 3 * args.repeat
     )

@@ -981,7 +981,7 @@ PARAM_TABLE: tuple[ParamDef, ...] = (
     ),
     _int(
         "SIM_EST",
-        0,
+        1,
         "State the flight stack flies on",
         "Simulator sensors",
         min=0,
@@ -989,8 +989,8 @@ PARAM_TABLE: tuple[ParamDef, ...] = (
         values={0: "truth", 1: "navigation filter"},
         reboot_required=True,
         long_desc="0: the true state (ArduPilot's perfect AHRS); 1: the error-state EKF on "
-        "the simulated sensors (docs/estimation.md). Sensors and filter run in both cases, "
-        "so sensor telemetry and ESTIMATOR_STATUS are always the modelled ones.",
+        "the simulated sensors (docs/estimation.md), as PX4 and ArduPilot SITL fly on their "
+        "EKF. The filter runs in both cases, so ESTIMATOR_STATUS always reports it.",
     ),
     _enabled(
         "SYS_FAILURE_EN",

@@ -47,6 +47,11 @@ class _Vehicle:
         self.v = SitlVehicle(VehicleConfig())
         self.enc = mav.MAVLink(None, srcSystem=245, srcComponent=190)
         self.step(50)
+        # As a ground station waits for "ready to arm": the navigation filter converges.
+        for _ in range(250 * 10):
+            if self.v.autopilot.status().prearm_ok:
+                break
+            self.step(1)
 
     def step(self, ticks: int) -> None:
         for _ in range(ticks):

@@ -80,6 +80,10 @@ def test_an_accepted_write_reaches_the_autopilot_through_the_store() -> None:
     assert not _of(replies, "PARAM_ERROR")
     v.step()
     v.autopilot.gcs_heartbeat(v.t_s)
+    for _ in range(250 * 10):  # ready to arm once the navigation filter has converged
+        if v.autopilot.status().prearm_ok:
+            break
+        v.step()
     assert v.autopilot.arm(v.t_s).ok and v.autopilot.takeoff(v.t_s).ok
     for _ in range(2500):
         v.step()

@@ -42,6 +42,9 @@ class Flight:
         self.samples: list[object] = []
         self.k = 0
         self.tick()
+        # As a ground station waits for "ready to arm" (the navigation filter converges
+        # first); bounded: with the GPS blocked it never comes, and arming says why.
+        self.run_until(lambda: self.ap.status().prearm_ok, 5.0)
 
     @property
     def ap(self):
@@ -361,7 +364,7 @@ PROBES: dict[str, Probe | str] = {
     "SIM_MOTOR_EFF": Probe(takeoff, 0.8, {"SIM_MOTOR_FAIL": 1}),
     "SIM_GPS_BLOCK": Probe(prearm, 1),
     "SIM_NOISE_SCALE": Probe(filter_takeoff, 3.0, {"SIM_EST": 1}, at_start=True),
-    "SIM_EST": Probe(prearm, 1, at_start=True),
+    "SIM_EST": Probe(prearm, 0, at_start=True),
     "SYS_FAILURE_EN": Probe(motor_failure_injected, 1),
     "MIS_DIST_1WP": Probe(reposition, 5.0),
     "COM_ARM_WO_GPS": Probe(arm_without_gps, 1, _NO_GPS),

@@ -329,6 +329,13 @@ def test_two_instances_side_by_side_are_sysid_1_and_2(sitl_factory: SitlFactory)
             if m is not None:
                 seen.add(m.get_srcSystem())
         assert seen == {1, 2}
+        # Ready to arm as a ground station sees it: SYS_STATUS's pre-arm bit (the
+        # navigation filter has converged).
+        g.wait(
+            "SYS_STATUS",
+            lambda m: bool(m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK),
+            sysid=2,
+        )
         # A command for system 2 is answered by system 2 only; system 1 stays disarmed.
         g.heartbeat()
         g.mav.command_long_send(2, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)

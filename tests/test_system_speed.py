@@ -40,7 +40,10 @@ M_PER_DEG_LAT = 111_320.0
 LAST_WP_NE_M = (8.0, 6.0)
 # The preflight auto-disarm is not a link timeout: it stays on the simulation clock, where
 # its 10 s default is half a wall second at x20 between MAVSDK's arm and mission start.
-PARAMS = {"COM_DISARM_PRFLT": 20.0}  # its maximum: one wall second
+# On the true state (SIM_EST=0): the landing points of the two runs are compared to
+# 0.3 m, and on the filter each would carry its own GPS error (0.3 m RMS) sampled at
+# other instants, since the commands land on other ticks; pacing is what is tested.
+PARAMS = {"COM_DISARM_PRFLT": 20.0, "SIM_EST": 0}  # its maximum: one wall second
 # Said by the vehicle when any failsafe fires (docs/autopilot.md, Failsafes).
 FAILSAFE_WORDS = ("link lost", "signal lost", "control lost", "Failsafe")
 

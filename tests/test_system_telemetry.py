@@ -140,7 +140,9 @@ async def _fly_and_read(sp: SitlProcess) -> dict[str, Any]:
 def test_mavsdk_altitude_odometry_imu_and_pressure_agree_with_the_position(
     sitl_factory: SitlFactory,
 ):
-    sp = sitl_factory(speed=SPEED)
+    # Exact sensors, still flown on the filter: the pressure's ISA altitude is held to
+    # 0.5 m of the position, which a modelled baro's 0.5 m (1 sigma) turn-on bias is not.
+    sp = sitl_factory(speed=SPEED, params={"SIM_NOISE_SCALE": 0.0})
     wall_before_us = time.time() * 1e6
     got = asyncio.run(asyncio.wait_for(_fly_and_read(sp), 120.0))
     pos, alt, odo, imu, pvn = (got[k] for k in ("position", "altitude", "odometry", "imu", "pvn"))

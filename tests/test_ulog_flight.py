@@ -60,6 +60,8 @@ def fly(root: Path, seed: int = 0, land: bool = True) -> Flown:
     rec = FlightRecorder(v, root, utc_at_sim_zero_s=UTC_AT_ZERO_S, boot_lines=("test boot",))
     ap = v.autopilot
     run_to(v, 1.0)
+    # A ground station arms once the vehicle says it may (the filter has converged).
+    run_until(v, lambda: ap.status().prearm_ok, 10.0, "ready to arm")
     assert ap.arm(v.t_s).ok
     takeoff_t = v.t_s
     assert ap.takeoff(v.t_s).ok
@@ -240,6 +242,7 @@ def test_logs_are_deterministic_and_do_not_change_the_flight(tmp_path: Path) -> 
     # The same flight without a recorder ends in the same state, bit for bit.
     v = SitlVehicle(VehicleConfig(seed=3, params={"MIS_TAKEOFF_ALT": TAKEOFF_ALT_M}))
     run_to(v, 1.0)
+    run_until(v, lambda: v.autopilot.status().prearm_ok, 10.0, "ready to arm")
     assert v.autopilot.arm(v.t_s).ok and v.autopilot.takeoff(v.t_s).ok
     run_until(v, lambda: v.autopilot.status().mode is FlightMode.AUTO_LOITER, 30.0, "take-off")
     run_to(v, a.takeoff_t_s + 8.0)

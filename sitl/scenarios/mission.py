@@ -13,7 +13,8 @@ Mission: take off to ``alt_m`` above home, fly the corners of a ``side_m`` squar
 ``param.<NAME>`` for any vehicle parameter (wind ``SIM_WIND_*``, battery
 ``SIM_BAT_FIXED_V``, noise ``SIM_NOISE_SCALE``, controller stack ``SIM_RATE_CTRL`` /
 ``SIM_ATT_CTRL``, cruise speed ``MPC_XY_CRUISE``, ...). ``ScenarioConfig.seed`` seeds
-the vehicle's noise.
+the vehicle's noise. Unlike ``sitl run`` it flies on the true state (``SIM_EST=0``) unless
+``param.SIM_EST=1`` is given.
 """
 
 from __future__ import annotations
@@ -190,7 +191,9 @@ def run_mission(cfg: ScenarioConfig) -> ScenarioResult:
         )
     side = _option(cfg, "side_m", DEFAULT_SIDE_M, 1.0, 500.0)
     alt = _option(cfg, "alt_m", DEFAULT_ALT_M, 2.0, 100.0)
-    params: dict[str, float] = {}
+    # A headless scenario flies on the true state unless asked otherwise, so its figures
+    # stay the ones reported; ``param.SIM_EST=1`` flies it on the navigation filter.
+    params: dict[str, float] = {"SIM_EST": 0.0}
     for key, raw in cfg.options.items():
         if key.startswith(PARAM_OPTION_PREFIX):
             try:
@@ -217,6 +220,12 @@ def run_mission(cfg: ScenarioConfig) -> ScenarioResult:
             tick += 1
 
     run(_TICKS_PER_S)  # one second for the estimator and the health checks
+    if vehicle.nav_loop.fly_on_filter:
+        # On the filter, as a ground station waits for "ready to arm" (bounded).
+        for _ in range(10 * _TICKS_PER_S):
+            if vehicle.nav.filter.status().ready:
+                break
+            run(1)
     home = vehicle.config.home
     if gcs.upload(_items(home, wps)) != mav.MAV_MISSION_ACCEPTED:
         raise ScenarioError(f"mission: upload refused ({'; '.join(gcs.texts[-2:])})")
