@@ -454,6 +454,13 @@ def assert_still_answers(tm: Telemetry) -> None:
 
 def take_off(tm: Telemetry) -> None:
     tm.wait_position(lambda p: True, "telemetry")
+    # Ready to arm as a ground station sees it: SYS_STATUS's pre-arm bit (the navigation
+    # filter has converged).
+    prearm = mav.MAV_SYS_STATUS_PREARM_CHECK
+    ready = tm.wait_for(
+        lambda m: m.get_type() == "SYS_STATUS" and bool(m.onboard_control_sensors_health & prearm)
+    )
+    assert ready is not None, "never ready to arm"
     ack = tm.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED, ack
     ack = tm.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)

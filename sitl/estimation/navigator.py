@@ -69,6 +69,8 @@ class SensorEstimator:
         self._prev_vel_ned_m_s = np.zeros(3)
         self._prev_t_s: float | None = None
         self._prev_on_ground = True
+        self._prev_q_wxyz = np.array([1.0, 0.0, 0.0, 0.0])
+        self._imu_state = np.zeros(18)
         self._g_ned = np.array([0.0, 0.0, plant.airframe.gravity_m_s2])
         ground = plant.ground_down_m
         self._ground_down_m = math.inf if ground is None else ground - 1e-9
@@ -93,14 +95,41 @@ class SensorEstimator:
             if dt_s > 0:
                 a_ned = (state[3:6] - self._prev_vel_ned_m_s) / dt_s - self._g_ned
                 sf = _r_body_to_ned(state[6:10]).T @ a_ned
+        imu_state = state
+        if (on_ground or self._prev_on_ground) and self._prev_t_s is not None:
+            # On the ground the plant levels a resting vehicle and stops its rotation
+            # within a step: a turn the instantaneous rates never show, which would
+            # leave the filter tilted. So these samples carry the mean rate over the
+            # tick (the attitude change), as a delta-angle IMU would.
+            dt_s = t_s - self._prev_t_s
+            if dt_s > 0:
+                imu_state = self._imu_state
+                imu_state[:] = state
+                imu_state[10:13] = _mean_rate_frd(self._prev_q_wxyz, state[6:10], dt_s)
         self._prev_on_ground = on_ground
         self._prev_t_s = t_s
         self._prev_vel_ned_m_s[:] = state[3:6]
+        self._prev_q_wxyz[:] = state[6:10]
         self.last_specific_force_frd = sf
-        frame = self.sensors.sample_frame(t_s, state, sf)
+        frame = self.sensors.sample_frame(t_s, imu_state, sf)
         self.filter.update_frame(frame)
         v = self._fixed_v if self._fixed_v is not None else self.plant.battery_voltage_v(state)
         return self.filter.estimate(v)
+
+
+def _mean_rate_frd(q0_wxyz: np.ndarray, q1_wxyz: np.ndarray, dt_s: float) -> np.ndarray:
+    """The constant body rate that turns ``q0`` into ``q1`` in ``dt_s``: Log(q0⁻¹ ⊗ q1)/dt."""
+    w0, x0, y0, z0 = (float(v) for v in q0_wxyz)
+    w1, x1, y1, z1 = (float(v) for v in q1_wxyz)
+    w = w0 * w1 + x0 * x1 + y0 * y1 + z0 * z1
+    x = w0 * x1 - x0 * w1 - y0 * z1 + z0 * y1
+    y = w0 * y1 + x0 * z1 - y0 * w1 - z0 * x1
+    z = w0 * z1 - x0 * y1 + y0 * x1 - z0 * w1
+    if w < 0.0:  # the shorter way round
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    k = 2.0 * math.atan2(s, w) / s / dt_s if s > 1e-12 else 2.0 / dt_s
+    return np.array([k * x, k * y, k * z])
 
 
 def _r_body_to_ned(q_wxyz: np.ndarray) -> np.ndarray:
