@@ -324,6 +324,7 @@ class Telemetry:
         self.lock = threading.Lock()
         self.positions: list[tuple[float, float, float, float]] = []  # wall t, x, y, z
         self.heartbeat: Any = None
+        self.prearm_ok = False  # SYS_STATUS's pre-arm bit: ready to arm
         self.seen: list[Any] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -340,6 +341,9 @@ class Telemetry:
                     self.positions.append((time.monotonic(), m.x, m.y, m.z))
                 elif kind == "HEARTBEAT":
                     self.heartbeat = m
+                elif kind == "SYS_STATUS":
+                    health = m.onboard_control_sensors_health
+                    self.prearm_ok = bool(health & mav.MAV_SYS_STATUS_PREARM_CHECK)
                 elif kind in (
                     "COMMAND_ACK",
                     "PARAM_VALUE",
@@ -456,11 +460,10 @@ def take_off(tm: Telemetry) -> None:
     tm.wait_position(lambda p: True, "telemetry")
     # Ready to arm as a ground station sees it: SYS_STATUS's pre-arm bit (the navigation
     # filter has converged).
-    prearm = mav.MAV_SYS_STATUS_PREARM_CHECK
-    ready = tm.wait_for(
-        lambda m: m.get_type() == "SYS_STATUS" and bool(m.onboard_control_sensors_health & prearm)
-    )
-    assert ready is not None, "never ready to arm"
+    deadline = time.monotonic() + WAIT_S
+    while not tm.prearm_ok:
+        assert time.monotonic() < deadline, "never ready to arm"
+        time.sleep(0.05)
     ack = tm.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED, ack
     ack = tm.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
