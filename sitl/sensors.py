@@ -329,7 +329,7 @@ _NEVER = 2**62
 
 
 @numba.njit(
-    "void(int64, float64, float64[::1], float64[::1], int64[::1], float64[::1], float64[::1], "
+    "int64(int64, float64, float64[::1], float64[::1], int64[::1], float64[::1], float64[::1], "
     "float64[::1], float64, boolean, float64[::1], float64[::1], int64[::1])",
     cache=True,
 )
@@ -340,7 +340,14 @@ def _tick(
 
     ``due`` receives how many baro, mag and GPS samples fell due and whether a GPS
     message is ready for delivery; those slower sensors are sampled by the caller.
+    Returns -1 (having changed nothing) when the IMU's pre-drawn normals may not last
+    this call, else 1 when a slower sensor needs the caller, 0 when nothing does: one
+    test for the caller instead of one per sensor.
     """
+    behind = t_us - sched[0] if sched[0] >= 0 else 0
+    block = _DRAWS_PER_AXIS * 6
+    if st[24] + (max(behind, 0) // sched[1] + 1) * block > pool.size - 64 * block:
+        return -1
     frame[0] = t_s
     frame[1] = 0.0
     frame[9] = 0.0
@@ -356,9 +363,10 @@ def _tick(
             sched[k] += n * sched[k + 1]
         due[j] = n
     due[4] = 1 if sched[8] <= t_us else 0
+    slow = 1 if due[1] + due[2] + due[3] + due[4] > 0 else 0
     n = due[0]
     if n == 0:
-        return
+        return slow
     for i in range(3):
         truth[i] = state[10 + i]
         truth[3 + i] = sf[i]
@@ -377,6 +385,7 @@ def _tick(
     if not imu_off:
         frame[1] = 1.0
         frame[2] = t_us * 1e-6
+    return slow
 
 
 class _Channel:
@@ -590,36 +599,22 @@ class SensorSuite:
         self._last_t_us = t_us
         imu = self._imu
         sched = self._sched
-        behind_us = t_us - int(sched[_S_IMU]) if sched[_S_IMU] >= 0 else 0
-        if behind_us > 32 * sched[_S_IMU + 1] or imu.st[24] > imu.limit:
-            # A caller far behind the IMU grid: room for every sample that fell due.
-            imu.ensure_pool(64 + max(0, behind_us) // int(sched[_S_IMU + 1]))
         due = self._due
         f = self._frame
-        _tick(
-            t_us,
-            t_s,
-            state,
-            specific_force_frd,
-            sched,
-            imu.par,
-            imu.st,
-            imu.pool,
-            self._vib_inv_ref2,
-            self.faults.imu_off,
-            f,
-            self._truth6,
-            due,
-        )
-        if due[1]:
-            self._sample_baro(int(due[1]), t_us, state)
-        if due[2]:
-            self._sample_mag(int(due[2]), t_us, state)
-        if due[3]:
-            self._measure_gps(int(due[3]), t_us, state)
-        if sched[_S_DELIVERY] <= t_us:
-            self._deliver_gps(t_us)
-        if self.faults.gps_off and f[fr.F_GPS_FIX] != GPS_FIX_NONE:
+        faults = self.faults
+        args = (self._vib_inv_ref2, faults.imu_off, f, self._truth6, due)
+        slow = _tick(t_us, t_s, state, specific_force_frd, sched, imu.par, imu.st, imu.pool, *args)
+        if slow < 0:
+            # Near the end of the pre-drawn normals, or a caller far behind the IMU grid:
+            # room for every sample that fell due (the stream stays the same), then again.
+            behind_us = t_us - int(sched[_S_IMU]) if sched[_S_IMU] >= 0 else 0
+            imu.ensure_pool(65 + max(0, behind_us) // int(sched[_S_IMU + 1]))
+            slow = _tick(
+                t_us, t_s, state, specific_force_frd, sched, imu.par, imu.st, imu.pool, *args
+            )
+        if slow:
+            self._slow_sensors(t_us, state)
+        if faults.gps_off and f[fr.F_GPS_FIX] != GPS_FIX_NONE:
             # A receiver switched off (PX4's SIM_GPS_BLOCK, an injected GPS off) stops
             # talking at once: the fixes still in its pipeline never come out.
             self._gps_queue.clear()
@@ -630,6 +625,17 @@ class SensorSuite:
             f[fr.F_GPS_NSAT] = 0.0
             f[fr.F_GPS_HDOP] = f[fr.F_GPS_VDOP] = 99.99
         return f
+
+    def _slow_sensors(self, t_us: int, state: np.ndarray) -> None:
+        due = self._due
+        if due[1]:
+            self._sample_baro(int(due[1]), t_us, state)
+        if due[2]:
+            self._sample_mag(int(due[2]), t_us, state)
+        if due[3]:
+            self._measure_gps(int(due[3]), t_us, state)
+        if self._sched[_S_DELIVERY] <= t_us:  # a fix measured now may be due at once
+            self._deliver_gps(t_us)
 
     def _sample_baro(self, n: int, t_us: int, state: np.ndarray) -> None:
         self._truth1[0] = -state[2]
