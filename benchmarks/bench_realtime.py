@@ -27,15 +27,18 @@ from sitl.plant import BatteryConfig, Plant
 from sitl.scenarios import ScenarioConfig, get_scenario
 
 
-def ours(sim_s: float, repeat: int, name: str, options: dict[str, str] | None = None) -> float:
+def ours(sim_s: float, repeat: int, name: str, variants: list[dict[str, str]]) -> list[float]:
+    """Best real-time factor of ``name`` under each option set; the runs alternate between
+    the variants so that load from other jobs on the machine falls on all of them alike."""
     scenario = get_scenario(name)
-    opts = options or {}
-    scenario.run(ScenarioConfig(duration_s=0.5, options=opts))  # JIT warm-up, not measured
-    best = 0.0
+    for opts in variants:  # JIT warm-up, not measured
+        scenario.run(ScenarioConfig(duration_s=0.5, options=opts))
+    best = [0.0] * len(variants)
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        scenario.run(ScenarioConfig(duration_s=sim_s, options=opts))
-        best = max(best, sim_s / (time.perf_counter() - t0))
+        for i, opts in enumerate(variants):
+            t0 = time.perf_counter()
+            scenario.run(ScenarioConfig(duration_s=sim_s, options=opts))
+            best[i] = max(best[i], sim_s / (time.perf_counter() - t0))
     return best
 
 
@@ -117,11 +120,14 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--scenario", default="hover")
     args = ap.parse_args()
-    rtf = ours(args.sim_seconds, args.repeat, args.scenario)
+    variants: list[dict[str, str]] = [{}]
+    if args.scenario == "hover":
+        variants.append({"source": "ekf"})
+    rtfs = ours(args.sim_seconds, args.repeat, args.scenario, variants)
+    rtf = rtfs[0]
     print(f"ours   {args.scenario} (1 kHz RK4, 250 Hz control): {rtf:8.1f}x real time")
     if args.scenario == "hover":
-        ekf = ours(args.sim_seconds, args.repeat, "hover", {"source": "ekf"})
-        print(f"ours   hover on sensors + EKF (same loop):    {ekf:8.1f}x real time")
+        print(f"ours   hover on sensors + EKF (same loop):    {rtfs[1]:8.1f}x real time")
     for est, label in ((1, "navigation filter (default)"), (0, "truth")):
         ready_s = ready_to_arm_s(est)
         print(f"sitl run vehicle ready to arm on the {label}: {ready_s:6.2f} s simulated")
