@@ -27,7 +27,14 @@ from sitl.plant import BatteryConfig, Plant
 from sitl.scenarios import ScenarioConfig, get_scenario
 
 
-def ours(sim_s: float, repeat: int, name: str, variants: list[dict[str, str]]) -> list[float]:
+def ours(sim_s: float, repeat: int, name: str, options: dict[str, str] | None = None) -> float:
+    """Best real-time factor of one scenario run (``bench_vehicle`` reads this one)."""
+    return ours_alternating(sim_s, repeat, name, [options or {}])[0]
+
+
+def ours_alternating(
+    sim_s: float, repeat: int, name: str, variants: list[dict[str, str]]
+) -> list[float]:
     """Best real-time factor of ``name`` under each option set; the runs alternate between
     the variants so that load from other jobs on the machine falls on all of them alike."""
     scenario = get_scenario(name)
@@ -123,7 +130,7 @@ def main() -> None:
     variants: list[dict[str, str]] = [{}]
     if args.scenario == "hover":
         variants.append({"source": "ekf"})
-    rtfs = ours(args.sim_seconds, args.repeat, args.scenario, variants)
+    rtfs = ours_alternating(args.sim_seconds, args.repeat, args.scenario, variants)
     rtf = rtfs[0]
     print(f"ours   {args.scenario} (1 kHz RK4, 250 Hz control): {rtf:8.1f}x real time")
     if args.scenario == "hover":

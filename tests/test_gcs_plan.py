@@ -99,6 +99,9 @@ def vehicle(sitl_factory: SitlFactory) -> Iterator[GcsClient]:
         assert client.wait_for(lambda: client.model.connected, 60), "no vehicle"
         assert client.wait_for(lambda: client.model.has_home, 40), "no home"
         assert client.wait_for(lambda: client.model.gps_fix == "3D", 20), "no GPS"
+        # Ready to arm as a ground station sees it: SYS_STATUS's pre-arm bit.
+        prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        assert client.wait_for(lambda: bool(client.model.sensors_health & prearm), 20), "not ready"
         yield client
     finally:
         client.close()

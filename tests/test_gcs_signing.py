@@ -214,6 +214,9 @@ def _ready(c: GcsClient) -> None:
     m = c.model
     assert c.wait_for(lambda: m.connected, CONNECT_S), "no heartbeat from the vehicle"
     assert c.wait_for(lambda: m.has_home and m.gps_fix == "3D", 20), "no home / GPS fix"
+    # Ready to arm as a ground station sees it: SYS_STATUS's pre-arm bit.
+    prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    assert c.wait_for(lambda: bool(m.sensors_health & prearm), 20), "not ready to arm"
 
 
 def _answer(c: GcsClient, r, timeout_s: float = 5.0):

@@ -211,6 +211,9 @@ def flying_page(
     try:
         assert client.wait_for(lambda: client.model.connected, 60), "no vehicle"
         assert client.wait_for(lambda: client.model.gps_fix == "3D", 30), "no GPS fix"
+        # Ready to arm as a ground station sees it: SYS_STATUS's pre-arm bit.
+        prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        assert client.wait_for(lambda: bool(client.model.sensors_health & prearm), 20), "not ready"
         assert client.wait_for(lambda: "MPC_THR_HOVER" in client.model.params, 30)
         browser = BrowserStandIn(view.port)
         assert client.wait_for(lambda: browser.frames > 0, 20), "the page sent nothing"
