@@ -10,12 +10,14 @@ rotor aerodynamics and with them switched off (batches alternated). RotorPy: its
 ``Environment`` defaults (100 Hz ``sim_rate``, SE3 controller, Crazyflie
 parameters, ``HoverTraj``). Each figure is the best of ``--repeat`` runs
 (simulated seconds per wall second); the machine is shared, so the best run is
-the least disturbed one.
+the least disturbed one. Last, the simulated time the ``sitl run`` vehicle needs from
+start until it is ready to arm, on its navigation filter and on the truth.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import numpy as np
@@ -26,15 +28,38 @@ from sitl.scenarios import ScenarioConfig, get_scenario
 
 
 def ours(sim_s: float, repeat: int, name: str, options: dict[str, str] | None = None) -> float:
+    """Best real-time factor of one scenario run (``bench_vehicle`` reads this one)."""
+    return ours_alternating(sim_s, repeat, name, [options or {}])[0]
+
+
+def ours_alternating(
+    sim_s: float, repeat: int, name: str, variants: list[dict[str, str]]
+) -> list[float]:
+    """Best real-time factor of ``name`` under each option set; the runs alternate between
+    the variants so that load from other jobs on the machine falls on all of them alike."""
     scenario = get_scenario(name)
-    opts = options or {}
-    scenario.run(ScenarioConfig(duration_s=0.5, options=opts))  # JIT warm-up, not measured
-    best = 0.0
+    for opts in variants:  # JIT warm-up, not measured
+        scenario.run(ScenarioConfig(duration_s=0.5, options=opts))
+    best = [0.0] * len(variants)
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        scenario.run(ScenarioConfig(duration_s=sim_s, options=opts))
-        best = max(best, sim_s / (time.perf_counter() - t0))
+        for i, opts in enumerate(variants):
+            t0 = time.perf_counter()
+            scenario.run(ScenarioConfig(duration_s=sim_s, options=opts))
+            best[i] = max(best[i], sim_s / (time.perf_counter() - t0))
     return best
+
+
+def ready_to_arm_s(est: int, limit_s: float = 30.0) -> float:
+    """Simulated seconds from start until the vehicle of ``sitl run`` reports itself
+    ready to arm (SYS_STATUS's pre-arm bit, what MAVSDK's ``health.is_armable`` reads)."""
+    from sitl.vehicle import SitlVehicle, VehicleConfig
+
+    v = SitlVehicle(VehicleConfig(params={"SIM_EST": est}))
+    while v.t_s < limit_s:
+        v.step()
+        if v.autopilot.status().prearm_ok:
+            return v.t_s
+    return math.inf
 
 
 def plant_step_us(airframes: list[Airframe], repeat: int, n: int = 10000) -> list[float]:
@@ -102,11 +127,17 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--scenario", default="hover")
     args = ap.parse_args()
-    rtf = ours(args.sim_seconds, args.repeat, args.scenario)
+    variants: list[dict[str, str]] = [{}]
+    if args.scenario == "hover":
+        variants.append({"source": "ekf"})
+    rtfs = ours_alternating(args.sim_seconds, args.repeat, args.scenario, variants)
+    rtf = rtfs[0]
     print(f"ours   {args.scenario} (1 kHz RK4, 250 Hz control): {rtf:8.1f}x real time")
     if args.scenario == "hover":
-        ekf = ours(args.sim_seconds, args.repeat, "hover", {"source": "ekf"})
-        print(f"ours   hover on sensors + EKF (same loop):    {ekf:8.1f}x real time")
+        print(f"ours   hover on sensors + EKF (same loop):    {rtfs[1]:8.1f}x real time")
+    for est, label in ((1, "navigation filter (default)"), (0, "truth")):
+        ready_s = ready_to_arm_s(est)
+        print(f"sitl run vehicle ready to arm on the {label}: {ready_s:6.2f} s simulated")
     aero_us, plain_us = plant_step_us(
         [DEFAULT_AIRFRAME, DEFAULT_AIRFRAME.without_aerodynamics()], 3 * args.repeat
     )
