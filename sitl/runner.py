@@ -33,6 +33,25 @@ log = logging.getLogger(__name__)
 MAX_DATAGRAM_BYTES = 1400
 
 
+# When the loop does not wait between ticks (as fast as possible, or paced and behind
+# schedule) a tick's 2-3 frames are ~100 bytes, and a sendto costs more than the rest of
+# the tick: frames of consecutive ticks then share a datagram until it is full or the
+# oldest frame has waited this long on the wall clock. A loop that is about to wait
+# sends what it holds first, so a paced run still sends every tick's frames at once.
+MAX_HOLD_WALL_S = 0.002
+
+
+class _LinkBuffer:
+    """Frames held for one link: whole frames, never split across datagrams."""
+
+    __slots__ = ("addr", "data", "sid")
+
+    def __init__(self, sid: str, addr: object) -> None:
+        self.sid = sid
+        self.addr = addr
+        self.data = b""
+
+
 class VehicleRunner:
     def __init__(
         self,
@@ -50,32 +69,51 @@ class VehicleRunner:
         self.link_clock = link_clock(self.link_clock_kind, pacer, vehicle.clock)
         self.ticks = 0
         self.datagrams_in = 0
+        self.datagrams_out = 0
+        self._held: dict[Hashable, _LinkBuffer] = {}
+        self._held_since_s: float | None = None  # wall time of the oldest frame held
 
-    def _send(self, frames: list[tuple[bytes, Hashable]]) -> None:
-        """One tick's (or one reply's) frames, each link's packed into as few datagrams
-        as ``MAX_DATAGRAM_BYTES`` allows, in order."""
+    def _hold(self, frames: list[tuple[bytes, Hashable]], now_s: float) -> None:
+        """Queue frames per link, in order; a datagram leaves when the next frame would
+        not fit in it."""
+        if not frames:
+            return
         t_s = self.vehicle.t_s
         tlog = self.tlog
-        by_link: dict[Hashable, list[bytes]] = {}
+        held = self._held
         for data, peer in frames:
             if tlog is not None:
                 tlog.sent(data, peer, t_s)  # a tlog record holds one frame
-            parts = by_link.get(peer)
-            if parts is None:
-                by_link[peer] = [data]
+            buf = held.get(peer)
+            if buf is None:
+                sid, addr = peer  # type: ignore[misc]
+                buf = held[peer] = _LinkBuffer(sid, addr)
+            if len(buf.data) + len(data) > MAX_DATAGRAM_BYTES:
+                self.transport.send(buf.data, buf.sid, buf.addr)  # type: ignore[arg-type]
+                self.datagrams_out += 1
+                buf.data = data
             else:
-                parts.append(data)
+                buf.data += data
+        if self._held_since_s is None:
+            self._held_since_s = now_s
+
+    def _flush(self) -> None:
+        """Send everything held, one datagram per link."""
+        if self._held_since_s is None:
+            return
         send = self.transport.send
-        for peer, parts in by_link.items():
-            sid, addr = peer  # type: ignore[misc]
-            datagram = parts[0]
-            for data in parts[1:]:
-                if len(datagram) + len(data) > MAX_DATAGRAM_BYTES:
-                    send(datagram, sid, addr)
-                    datagram = data
-                else:
-                    datagram += data
-            send(datagram, sid, addr)
+        for buf in self._held.values():
+            if buf.data:
+                send(buf.data, buf.sid, buf.addr)  # type: ignore[arg-type]
+                self.datagrams_out += 1
+                buf.data = b""
+        self._held_since_s = None
+
+    def _send(self, frames: list[tuple[bytes, Hashable]]) -> None:
+        """Frames that leave now (replies), behind whatever was held for their links."""
+        if frames:
+            self._hold(frames, 0.0)
+            self._flush()
 
     def _serve(self, timeout_s: float) -> None:
         for data, addr, sid, arrival_s in self.transport.poll_stamped(
@@ -106,12 +144,21 @@ class VehicleRunner:
         v.mavlink.telemetry.unix_epoch_us = epoch_us
         t_end = None if duration_s is None else v.t_s + duration_s
         self.pacer.start(v.t_s)
-        while (stop is None or not stop.is_set()) and (t_end is None or v.t_s < t_end):
-            wait = self.pacer.wait_s(v.t_s)
-            deadline = wall() + wait
-            self._serve(wait)
-            while (remaining := deadline - wall()) > 0:
-                self._serve(remaining)
-            v.step(self.link_clock.now_s())
-            self.ticks += 1
-            self._send(v.outgoing(self.link_clock.now_s()))
+        link_now = self.link_clock.now_s
+        try:
+            while (stop is None or not stop.is_set()) and (t_end is None or v.t_s < t_end):
+                wait = self.pacer.wait_s(v.t_s)
+                now = wall()
+                if wait > 0.0 or (
+                    self._held_since_s is not None and now - self._held_since_s >= MAX_HOLD_WALL_S
+                ):
+                    self._flush()
+                deadline = now + wait
+                self._serve(wait)
+                while (remaining := deadline - wall()) > 0:
+                    self._serve(remaining)
+                v.step(link_now())
+                self.ticks += 1
+                self._hold(v.outgoing(link_now()), now)
+        finally:
+            self._flush()
