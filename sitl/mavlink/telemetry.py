@@ -35,7 +35,7 @@ from typing import Protocol
 
 import numpy as np
 
-from controllers.frames import quat_to_euler, quat_to_rotmat
+from controllers.frames import quat_to_euler
 from mavcommon import units
 from mavcommon.dialect import mavlink2 as mav
 from sitl.mavlink.heartbeat import heartbeat_message
@@ -167,7 +167,6 @@ PX4_COMPAT_VERSION = (1, 15, 0)
 FIRMWARE_VERSION_TYPE_OFFICIAL = 255
 
 # Earth magnetic field in NED (gauss), roughly mid-latitude Europe.
-_MAG_NED_GAUSS = np.array([0.21, 0.015, 0.43])
 _G_M_S2 = 9.80665
 # PX4's multicopter output defaults (PWM_MAIN_DISn / MINn / MAXn), for SERVO_OUTPUT_RAW.
 PWM_DISARMED_US = 900
@@ -232,16 +231,42 @@ class Imu:
     temperature_c: float
 
 
-def _r_body_to_ned(s: VehicleStatus) -> np.ndarray:
-    q = s.q_wxyz
-    n = float(np.linalg.norm(q))
+_Rows = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+_IDENTITY_ROWS: _Rows = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+def _body_to_ned_rows(s: VehicleStatus) -> _Rows:
+    """The body-to-NED rotation of the snapshot's (normalised) attitude, as plain
+    floats: a 3x3 product in Python costs a fifth of numpy's on arrays this small."""
+    w, x, y, z = s.q_wxyz.tolist()
+    n = math.sqrt(w * w + x * x + y * y + z * z)
     if not math.isfinite(n) or n == 0.0:
-        return np.eye(3)
-    return quat_to_rotmat((q / n).tolist())
+        return _IDENTITY_ROWS
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
 
 
-def imu_source(s: VehicleStatus) -> Imu:
-    mag = (_r_body_to_ned(s).T @ _MAG_NED_GAUSS).tolist()
+def _ned_to_body(
+    r: _Rows, v: tuple[float, float, float] | list[float]
+) -> tuple[float, float, float]:
+    """R^T v for the body-to-NED rotation R."""
+    a, b, c = v
+    return (
+        r[0][0] * a + r[1][0] * b + r[2][0] * c,
+        r[0][1] * a + r[1][1] * b + r[2][1] * c,
+        r[0][2] * a + r[1][2] * b + r[2][2] * c,
+    )
+
+
+_MAG_NED_GAUSS = (0.21, 0.015, 0.43)
+
+
+def imu_source(s: VehicleStatus, rows: _Rows | None = None) -> Imu:
+    mag = _ned_to_body(rows if rows is not None else _body_to_ned_rows(s), _MAG_NED_GAUSS)
     a, g = s.accel_frd_m_s2.tolist(), s.rate_frd_rad_s.tolist()
     return Imu(
         (a[0], a[1], a[2]), (g[0], g[1], g[2]), (mag[0], mag[1], mag[2]),
@@ -484,6 +509,10 @@ class TelemetryService:
         # Unix time of simulation time 0, for SYSTEM_TIME; None until the runner knows it.
         self.unix_epoch_us: int | None = None
         self._custom_version = flight_custom_version(source_git_hash())
+        # Quantities several messages of one snapshot share, computed once per snapshot.
+        self._derived_of: VehicleStatus | None = None
+        self._euler: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._rows: _Rows | None = None
         # Set by the vehicle: sensor messages from the sensor models, ESTIMATOR_STATUS
         # from the filter, SIM_STATE from the truth (the snapshot is the flown estimate).
         self.sensors: SensorView | None = None
@@ -613,6 +642,10 @@ class TelemetryService:
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             return [Outgoing(mav.MAVLink_timesync_message(units.s_to_ns(t_s), msg.ts1), link)]
         return []
+
+    def due(self, t_s: float) -> bool:
+        """Whether a stream falls due now (a moved home shows in the next snapshot given)."""
+        return t_s >= self._next_due_s
 
     def tick(self, t_s: float, status: VehicleStatus | None = None) -> list[Outgoing]:
         if t_s < self._next_due_s and (status is None or status.home == self._home_seen):
@@ -746,9 +779,25 @@ class TelemetryService:
             g.satellites,
         )
 
+    def _derive(self, s: VehicleStatus) -> None:
+        if s is not self._derived_of:
+            self._derived_of = s
+            self._euler = quat_to_euler(s.q_wxyz.tolist())
+            self._rows = None
+
+    def _euler_of(self, s: VehicleStatus) -> tuple[float, float, float]:
+        self._derive(s)
+        return self._euler
+
+    def _rows_of(self, s: VehicleStatus) -> _Rows:
+        self._derive(s)
+        if self._rows is None:
+            self._rows = _body_to_ned_rows(s)
+        return self._rows
+
     def _imu_of(self, s: VehicleStatus) -> Imu:
         imu = self.sensors.imu() if self.sensors is not None else None
-        return imu if imu is not None else imu_source(s)
+        return imu if imu is not None else imu_source(s, self._rows_of(s))
 
     def _baro_of(self, s: VehicleStatus) -> Baro:
         baro = self.sensors.baro() if self.sensors is not None else None
@@ -789,7 +838,7 @@ class TelemetryService:
         )  # fmt: skip
 
     def _attitude(self, s: VehicleStatus, t_s: float) -> Msg:
-        roll, pitch, yaw = quat_to_euler(s.q_wxyz.tolist())
+        roll, pitch, yaw = self._euler_of(s)
         p, q, r = s.rate_frd_rad_s.tolist()
         return mav.MAVLink_attitude_message(units.s_to_ms_u32(t_s), roll, pitch, yaw, p, q, r)
 
@@ -807,7 +856,9 @@ class TelemetryService:
 
     def _global_position_int(self, s: VehicleStatus, t_s: float) -> Msg:
         p = s.position
-        vx, vy, vz = (units.m_s_to_cm_s_i16(v) for v in s.vel_ned_m_s.tolist())
+        vn, ve, vd = s.vel_ned_m_s.tolist()
+        cm_s = units.m_s_to_cm_s_i16
+        vx, vy, vz = cm_s(vn), cm_s(ve), cm_s(vd)
         return mav.MAVLink_global_position_int_message(
             units.s_to_ms_u32(t_s),
             units.deg_to_e7(p.lat_deg),
@@ -817,13 +868,13 @@ class TelemetryService:
             vx,
             vy,
             vz,
-            units.rad_to_cdeg_heading(yaw_rad(s)),
+            units.rad_to_cdeg_heading(self._euler_of(s)[2]),
         )
 
     def _servo_output_raw(self, s: VehicleStatus, t_s: float) -> Msg:
         pwm = [0] * 16
-        for i, cmd in enumerate(s.motor_cmd_01[:16]):
-            c = float(cmd) if math.isfinite(cmd) else 0.0
+        for i, cmd in enumerate(s.motor_cmd_01[:16].tolist()):
+            c = cmd if math.isfinite(cmd) else 0.0
             pwm[i] = (
                 round(PWM_MIN_US + (PWM_MAX_US - PWM_MIN_US) * min(max(c, 0.0), 1.0))
                 if s.armed
@@ -839,16 +890,18 @@ class TelemetryService:
         )
 
     def _vfr_hud(self, s: VehicleStatus, t_s: float) -> Msg:
-        speed = float(np.hypot(s.vel_ned_m_s[0], s.vel_ned_m_s[1]))
-        heading_deg = round(math.degrees(yaw_rad(s))) % 360
-        throttle = float(np.mean(s.motor_cmd_01)) if len(s.motor_cmd_01) else 0.0
+        vn, ve, vd = s.vel_ned_m_s.tolist()
+        speed = math.hypot(vn, ve)
+        heading_deg = round(math.degrees(self._euler_of(s)[2])) % 360
+        cmds = s.motor_cmd_01.tolist()
+        throttle = sum(cmds) / len(cmds) if cmds else 0.0
         return mav.MAVLink_vfr_hud_message(
             speed,
             speed,
             heading_deg,
             int(min(max(throttle, 0.0), 1.0) * 100.0),
             s.position.alt_amsl_m,
-            -float(s.vel_ned_m_s[2]),
+            -vd,
         )
 
     def _position_target_local_ned(self, s: VehicleStatus, t_s: float) -> Msg | None:
@@ -886,7 +939,7 @@ class TelemetryService:
 
     def _odometry(self, s: VehicleStatus, t_s: float) -> Msg:
         # PX4 sends velocity in the body frame (child_frame_id BODY_FRD).
-        v_body = (_r_body_to_ned(s).T @ s.vel_ned_m_s).tolist()
+        v_body = _ned_to_body(self._rows_of(s), s.vel_ned_m_s.tolist())
         x, y, z = s.pos_ned_m.tolist()
         p, q, r = s.rate_frd_rad_s.tolist()
         cov = self.sensors.odometry_covariance() if self.sensors is not None else None
@@ -999,7 +1052,7 @@ class TelemetryService:
         )
 
     def _actuator_output_status(self, s: VehicleStatus, t_s: float) -> Msg:
-        cmds = [float(v) for v in s.motor_cmd_01][:32]
+        cmds = s.motor_cmd_01[:32].tolist()
         active = len(cmds)
         return mav.MAVLink_actuator_output_status_message(
             units.s_to_us(t_s), active, cmds + [0.0] * (32 - active)
