@@ -47,6 +47,7 @@ from sitl.vehicle_api import (
     CommandResult,
     FlightMode,
     GeoPoint,
+    LandedState,
     MissionItem,
     OrbitReport,
     Outcome,
@@ -233,6 +234,14 @@ class Autopilot(AutopilotPort):
             except GeoError:
                 pass
         return status
+
+    @property
+    def state_key(self) -> tuple[bool, FlightMode, LandedState]:
+        """Arming, mode and landed state, read without building a snapshot: the MAVLink
+        side builds one only on ticks where a message or the flight log needs it, and
+        these are the changes that must be seen on the tick they happen."""
+        ctx = self._ctx
+        return ctx.armed, self._mode, ctx.landed
 
     @property
     def home(self) -> GeoPoint:

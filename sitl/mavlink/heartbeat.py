@@ -82,6 +82,10 @@ class HeartbeatService:
             return []
         return self.tick(t_s, status)
 
+    def due(self, t_s: float, armed: bool, mode: FlightMode) -> bool:
+        """Whether ``tick`` would send now: the period is up, or arming or mode changed."""
+        return self._next_s is None or t_s >= self._next_s or (armed, mode) != self._last_state
+
     def tick(self, t_s: float, status: VehicleStatus | None = None) -> list[Outgoing]:
         """The periodic heartbeat, or one at once when armed state or mode changed."""
         status = status if status is not None else self._autopilot.status()

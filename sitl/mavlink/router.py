@@ -65,6 +65,11 @@ class _Link:
         self.stats = LinkStats()
 
 
+def _wants(observer: Callable[[VehicleStatus], None], t_s: float) -> bool:
+    wants = getattr(observer, "wants", None)
+    return True if wants is None else bool(wants(t_s))
+
+
 def default_profile(peer: Hashable) -> str:
     """Stream set for a peer first heard from: the API socket gets PX4's onboard set."""
     if isinstance(peer, tuple) and peer and peer[0] == "api":
@@ -109,7 +114,8 @@ class MavlinkVehicle:
         self.events = EventService(autopilot, self.text)
         self.logs = LogService(self.text, sysid, compid)
         # Called with each tick's status snapshot (the flight log reads the vehicle here,
-        # without a second status() call).
+        # without a second status() call). An observer with a ``wants(t_s)`` method is
+        # called only on the ticks it wants, so it does not force a snapshot on the others.
         self.status_observers: list[Callable[[VehicleStatus], None]] = []
         self._links: dict[Hashable, _Link] = {}
         self.stats = LinkStats()
@@ -267,14 +273,30 @@ class MavlinkVehicle:
         self, t_s: float | None = None, link_t_s: float | None = None
     ) -> list[tuple[bytes, Hashable]]:
         t = self._now(t_s)
-        status = self.autopilot.status()
-        out = self.heartbeat.tick(t, status)
+        # The snapshot is built only on ticks where something reads it: a stream or the
+        # heartbeat falls due, arming or the mode changed, or an observer wants this tick.
+        # On a 250 Hz tick with 10-100 Hz streams that is about half of them.
+        observers = [o for o in self.status_observers if _wants(o, t)]
+        key = getattr(self.autopilot, "state_key", None)
+        status = None
+        if (
+            observers
+            or key is None
+            or self.telemetry.due(t)
+            or self.heartbeat.due(t, key[0], key[1])
+        ):
+            status = self.autopilot.status()
+        out = self.heartbeat.tick(t, status) if status is not None else []
         out += self.events.tick(t)
         out += self.mission.tick(t if link_t_s is None else link_t_s)
-        out += self.telemetry.tick(t, status)
+        if status is not None:
+            out += self.telemetry.tick(t, status)
         out += self.logs.tick(t)
-        for observe in self.status_observers:
-            observe(status)
+        if status is not None:
+            for observe in observers:
+                observe(status)
+        if not out:
+            return []
         return self._encode(out)
 
     def broadcast_text(self, severity: int, text: str) -> list[tuple[bytes, Hashable]]:

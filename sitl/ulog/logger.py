@@ -224,6 +224,21 @@ class FlightLogger:
     def bytes_written(self) -> int:
         return self._writer.bytes_written if self._writer is not None else 0
 
+    def wants(self, t_us: int, armed: bool, mode: FlightMode, landed: LandedState) -> bool:
+        """Whether ``update`` needs this tick's snapshot: always while a flight is logged
+        or when arming, mode or landed state changed; otherwise the tick is only noted, so
+        the first sample after arming carries the true interval since the tick before."""
+        if (
+            self._writer is not None
+            or armed != self._armed
+            or mode is not self._mode
+            or landed is not self._landed
+        ):
+            return True
+        if t_us > self._last_t_us:
+            self._t_us = self._prev_tick_us = t_us
+        return False
+
     def update(self, s: VehicleStatus) -> None:
         """One control tick's snapshot: start, continue or end the flight's log."""
         t_us = round(s.t_s * 1e6)

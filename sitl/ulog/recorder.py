@@ -57,6 +57,21 @@ class StackOutputs:
         return ControlSample(q_d, yaw_rate, rates, float(st.last_thrust_01))
 
 
+class _StatusFeed:
+    """The logger's status observer: called only on the ticks the logger wants."""
+
+    def __init__(self, logger: FlightLogger, vehicle: SitlVehicle) -> None:
+        self._logger = logger
+        self._autopilot = vehicle.autopilot
+
+    def wants(self, t_s: float) -> bool:
+        armed, mode, landed = self._autopilot.state_key
+        return self._logger.wants(round(t_s * 1e6), armed, mode, landed)
+
+    def __call__(self, status: VehicleStatus) -> None:
+        self._logger.update(status)
+
+
 class FlightRecorder:
     """One ULog per flight of ``vehicle`` in ``root``, listed and served over MAVLink."""
 
@@ -87,12 +102,9 @@ class FlightRecorder:
         self.logger = FlightLogger(info, vehicle.params, self.store, StackOutputs(vehicle.stack))
         self.store.flush_active = self.logger.flush
         mav = vehicle.mavlink
-        mav.status_observers.append(self._on_status)
+        mav.status_observers.append(_StatusFeed(self.logger, vehicle))
         mav.text.observers.append(self._on_text)
         mav.logs.store = self.store
-
-    def _on_status(self, status: VehicleStatus) -> None:
-        self.logger.update(status)
 
     def _on_text(self, severity: int, text: str) -> None:
         self.logger.text(severity, text, self.vehicle.clock.now_us())
