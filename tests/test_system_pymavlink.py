@@ -348,6 +348,23 @@ def _px4_mode(hb: Any) -> tuple[int, int]:
     return (hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF
 
 
+def _time_boot_s(m: Any) -> float:
+    return m.time_boot_ms * 1e-3 if hasattr(m, "time_boot_ms") else 0.0
+
+
+def _drain_sim_time(g: Gcs) -> float:
+    """The vehicle's simulated time in the newest frame waiting on the socket."""
+    sim_s = 0.0
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        m = g.conn.recv_match(blocking=sim_s == 0.0, timeout=0.05)
+        if m is None and sim_s > 0.0:
+            return sim_s
+        if m is not None and m.get_srcSystem() == 1:
+            sim_s = max(sim_s, _time_boot_s(m))
+    raise AssertionError(f"no timed message from the vehicle within {WAIT_S} s")
+
+
 def test_gcs_heartbeat_loss_triggers_rtl_with_the_default_action(sitl_factory: SitlFactory):
     # Only COM_DL_LOSS_T is shortened (to its minimum); NAV_DLL_ACT keeps its default.
     # The loss is timed in simulated seconds below, so the link clock is the simulation's.
@@ -388,15 +405,22 @@ def test_gcs_heartbeat_loss_triggers_rtl_with_the_default_action(sitl_factory: S
             if hb is not None and hb.get_srcSystem() == 1:
                 loiter = _px4_mode(hb) == (PX4_AUTO, PX4_SUB_LOITER)
         assert loiter, "take-off did not end in hold"
-        # Stop the heartbeats: within COM_DL_LOSS_T (5 s simulated, 1.25 s wall) plus margin
-        # the vehicle reports RTL in its heartbeat and says why.
-        t_stop = time.monotonic()
+        # Stop the heartbeats: within COM_DL_LOSS_T (5 s simulated) plus margin the vehicle
+        # reports RTL in its heartbeat and says why. Time is read from the vehicle's own
+        # clock (time_boot_ms), so a machine that slows the vehicle slows the wait with it;
+        # the wall limit only bounds a vehicle that stopped.
+        t_stop_sim_s = sim_s = _drain_sim_time(g)
         rtl_hb, text = None, None
-        deadline = t_stop + 5.0
-        while (rtl_hb is None or text is None) and time.monotonic() < deadline:
-            m = g.conn.recv_match(type=["HEARTBEAT", "STATUSTEXT"], blocking=True, timeout=0.05)
+        wall_deadline = time.monotonic() + 60.0
+        while (
+            (rtl_hb is None or text is None)
+            and sim_s - t_stop_sim_s < 15.0
+            and time.monotonic() < wall_deadline
+        ):
+            m = g.conn.recv_match(blocking=True, timeout=0.05)
             if m is None or m.get_srcSystem() != 1:
                 continue
+            sim_s = max(sim_s, _time_boot_s(m))
             if m.get_type() == "STATUSTEXT" and "Data link lost" in m.text:
                 text = m
             elif (
@@ -405,8 +429,8 @@ def test_gcs_heartbeat_loss_triggers_rtl_with_the_default_action(sitl_factory: S
                 and _px4_mode(m) == (PX4_AUTO, PX4_SUB_RTL)
             ):
                 rtl_hb = m
-                elapsed_sim_s = (time.monotonic() - t_stop) * SPEED
-                assert elapsed_sim_s > 4.0  # not before the timeout (less wall jitter)
+                elapsed_sim_s = sim_s - t_stop_sim_s
+                assert elapsed_sim_s > 4.0  # not before the timeout (less one beat period)
         assert rtl_hb is not None, "no RTL in the heartbeat after the link loss"
         assert text is not None and text.severity <= mav.MAV_SEVERITY_WARNING
         assert rtl_hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
