@@ -457,6 +457,9 @@ class SitlVehicle:
             signing=signing,
         )
         self._last_est: VehicleEstimate | None = None
+        self._stack_idle = False
+        self._idle_cmd = np.full(4, self.airframe.theta_c_unit)
+        self._idle_cmd.flags.writeable = False
         self.mavlink.command.failure_injector = self.inject_failure
         self.mavlink.telemetry.sensors = _SensorTelemetry(
             self.nav_loop, LocalTangentPlane(cfg.home), cfg.home.alt_amsl_m, lambda: self.sim.state
@@ -616,8 +619,15 @@ class SitlVehicle:
         self._last_est = est
         sp = self.autopilot.tick(t_s, est, aux)
         if sp is None:
+            # Disarmed: the stack is reset once on the first idle tick and again before
+            # it next flies; nothing changes it in between, so not every tick.
+            if not self._stack_idle:
+                self.stack.reset()
+                self._stack_idle = True
+            return self._idle_cmd
+        if self._stack_idle:
             self.stack.reset()
-            return np.full(4, self.airframe.theta_c_unit)
+            self._stack_idle = False
         try:
             return self.stack.update(est, sp)
         except ValueError as exc:
