@@ -311,13 +311,18 @@ class MavlinkVehicle:
         payloads: dict[int, bytes] = {}
         signing = self.signing
         sysid, compid = self.sysid, self.compid
+        links = self._links
+        append = frames.append
         for item in out:
             msg = item.msg
-            targets = self._links.keys() if item.link is None else (item.link,)
-            for peer in targets:
-                link = self._links.get(peer)
+            if item.link is None:
+                targets: Iterable[tuple[Hashable, _Link]] = list(links.items())
+            else:
+                link = links.get(item.link)
                 if link is None:
                     continue
+                targets = ((item.link, link),)
+            for peer, link in targets:
                 encoder = link.encoder
                 try:
                     if signing is not None:
@@ -331,7 +336,7 @@ class MavlinkVehicle:
                 except Exception:
                     log.exception("could not encode %s", msg.get_type())
                     continue
-                frames.append((frame, peer))
+                append((frame, peer))
                 # pymavlink advances the sequence in MAVLink.send(), never in pack(): without
                 # this every frame left with seq 0 and receivers counted ~100 % loss.
                 encoder.seq = (encoder.seq + 1) % 256
