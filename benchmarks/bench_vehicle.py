@@ -245,9 +245,9 @@ def main() -> None:
     print(f"sitl run --afap, both links streaming: {vehicle_x:7.1f}x real time "
           f"(GCS link {gcs_x:.1f}x, API link {api_x:.1f}x; {tick_us:.0f} us of wall time "
           f"per 4 ms tick; {datagrams} datagrams read; {wall_s:.1f} s wall for "
-          f"{args.sim_seconds:g} s simulated, start-up included)")  # fmt: skip
+          f"{args.sim_seconds:g} s simulated, start-up included; target >= 100x)")  # fmt: skip
     print(f"  per CPU second of the vehicle:     {cpu_x:7.1f}x "
-          f"({4000.0 / cpu_x:.0f} us of CPU per 4 ms tick, all included)")  # fmt: skip
+          f"({4000.0 / cpu_x:.0f} us of CPU a 4 ms tick, all in; target <= 40 us)")  # fmt: skip
     headless_x = headless_factor(args.headless_seconds, 3, "hover")
     print(f"headless hover scenario:             {headless_x:7.1f}x real time")
     print(f"ratio headless / vehicle:            {headless_x / vehicle_x:7.2f}")
@@ -255,8 +255,8 @@ def main() -> None:
     warm = hb[1:] if len(hb) > 1 else hb
     print(f"time to first HEARTBEAT:             {statistics.median(warm):7.2f} s warm "
           f"(median of starts 2..{len(hb)}; all starts: "
-          f"{', '.join(f'{t:.2f}' for t in hb)} s)")  # fmt: skip
-    print(f"gcs demo, time to page served:       {demo_page_s():7.2f} s")
+          f"{', '.join(f'{t:.2f}' for t in hb)} s; target <= 1.5 s)")  # fmt: skip
+    print(f"gcs demo, time to page served:       {demo_page_s():7.2f} s (target <= 3 s)")
     print(f"machine: load average {os.getloadavg()[0]:.2f} at end")
 
 
