@@ -8,6 +8,7 @@ line, and always stopped by its own PID: SIGTERM, a bounded wait, then SIGKILL.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import itertools
 import os
 import signal
@@ -141,15 +142,32 @@ class OffsetAllocator:
         pytest.skip("no free UDP port offset on 127.0.0.1")
 
 
-def _child_env() -> dict[str, str]:
-    """The test environment, but with bytecode caching on (in a private prefix).
+def _installed_bytecode() -> bool:
+    """Whether the environment's packages were compiled at install (``uv sync`` with
+    UV_COMPILE_BYTECODE, as dev.py and .ci/run do): numba, the costliest, stands for all."""
+    spec = importlib.util.find_spec("numba")
+    if spec is None or spec.origin is None:
+        return False
+    origin = Path(spec.origin)
+    pyc = origin.parent / "__pycache__" / f"{origin.stem}.{sys.implementation.cache_tag}.pyc"
+    return pyc.exists()
 
-    With PYTHONDONTWRITEBYTECODE set, every start recompiles scipy and numba from source
-    (about 7 s of CPU); a cache outside the source tree keeps starts near 1-2 s.
+
+def _child_env() -> dict[str, str]:
+    """The test environment, with bytecode caching on (in a private prefix) only where
+    the install did not compile.
+
+    With PYTHONDONTWRITEBYTECODE set and nothing compiled, every start recompiles scipy and
+    numba from source (about 7 s of CPU); a cache outside the source tree keeps starts near
+    1-2 s. But under PYTHONPYCACHEPREFIX Python reads bytecode from the prefix only, so an
+    empty prefix (a fresh clone or temp directory) hid the install's bytecode and the first
+    start recompiled everything: over the 60 s start limit at load average 10. The
+    project's own ~100 modules compile in a fraction of that.
     """
     env = dict(os.environ)
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
-    env.setdefault("PYTHONPYCACHEPREFIX", str(Path(tempfile.gettempdir()) / "quadsim-pycache"))
+    if not _installed_bytecode():
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env.setdefault("PYTHONPYCACHEPREFIX", str(Path(tempfile.gettempdir()) / "quadsim-pycache"))
     return env
 
 
