@@ -41,6 +41,7 @@ from gcs.plan import Plan
 from gcs.sticks import MANUAL_CONTROL_RATE_HZ, StickStyle, VirtualSticks
 from gcs.tlog import ConnectionLog
 from gcs.trajectories import Trajectory, TrajectoryError, transit
+from gcs.vehicle_clock import VehicleClock
 from gcs.vehicle_model import VehicleModel
 from mavcommon.dialect import mavlink2 as mavlink
 from mavcommon.modes import Px4Mode
@@ -110,11 +111,28 @@ class _ModeSwitch:
 
 @dataclass
 class ActiveTrajectory:
+    """A trajectory being streamed. Its time runs on the vehicle's clock when the vehicle
+    reports one (a simulator at 2x flies the feedforward velocity in its own seconds),
+    else on ours."""
+
     trajectory: Trajectory
     t0_s: float | None = None  # None until OFFBOARD is accepted
+    on_vehicle_clock: bool = False
+    last_elapsed_s: float = 0.0
 
-    def elapsed_s(self, now_s: float) -> float:
-        return 0.0 if self.t0_s is None else now_s - self.t0_s
+    def start(self, local_s: float, clock: VehicleClock) -> None:
+        vehicle_s = clock.now_s(local_s)
+        self.on_vehicle_clock = vehicle_s is not None
+        self.t0_s = local_s if vehicle_s is None else vehicle_s
+
+    def elapsed_s(self, local_s: float, clock: VehicleClock) -> float:
+        if self.t0_s is None:
+            return 0.0
+        now_s = clock.now_s(local_s) if self.on_vehicle_clock else local_s
+        if now_s is not None:
+            # Held, not stepped back, if the vehicle reboots mid-flight.
+            self.last_elapsed_s = max(self.last_elapsed_s, now_s - self.t0_s)
+        return self.last_elapsed_s
 
 
 class GcsClient:
@@ -317,7 +335,7 @@ class GcsClient:
         if self.trajectory is not None and t >= self._next_traj_s:
             self._next_traj_s = _next_tick(self._next_traj_s, t, TRAJECTORY_RATE_HZ)
             tr = self.trajectory
-            ts = tr.elapsed_s(t)
+            ts = tr.elapsed_s(t, self.model.vehicle_clock)
             self.link.send(tr.trajectory.setpoint_message(ts, self._target(), self._boot_ms(t)))
             self.model.setpoint_pos_ned_m = tr.trajectory.sample(ts)[0]
             if tr.t0_s is not None and ts > tr.trajectory.duration_s + 0.5:
@@ -333,7 +351,7 @@ class GcsClient:
     def _mode_done(self, sw: _ModeSwitch, r: Request) -> None:
         self._manual_bridge = False
         if r.ok and self.trajectory is not None and sw.mode is Px4Mode.OFFBOARD:
-            self.trajectory.t0_s = r.t_done_s
+            self.trajectory.start(r.t_done_s, self.model.vehicle_clock)
         if not r.ok:
             self._stop_sources()
         sw.request.finish(r.outcome, r.t_done_s, r.reason)

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from gcs.vehicle_clock import VehicleClock
 from mavcommon import units
 from mavcommon.dialect import mavlink2 as mavlink
 from mavcommon.modes import MAIN_SUB_BY_LABEL, Px4Mode, describe_custom_mode
@@ -170,6 +171,9 @@ class VehicleModel:
     packets_received: int = 0
     packets_lost: int = 0
     _last_seq: dict[int, int] = field(default_factory=dict)
+    # The autopilot's boot clock (its telemetry's time_boot_ms), which offboard
+    # trajectories are paced by.
+    vehicle_clock: VehicleClock = field(default_factory=VehicleClock)
 
     def __post_init__(self) -> None:
         w = self.plot_window_s
@@ -214,6 +218,9 @@ class VehicleModel:
         if self.first_seen_s is None:
             self.first_seen_s = t_s
         self._count_seq(msg.get_srcComponent(), msg.get_seq())
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None and msg.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1:
+            self.vehicle_clock.observe(boot_ms / 1000.0, t_s)
         handler = getattr(self, "_on_" + kind.lower(), None)
         if handler is not None:
             handler(msg, t_s)

@@ -269,13 +269,7 @@ def wait_until(pred: Callable[[], bool], timeout_s: float, what: str, poll_s: fl
 # Tests that fail on the merged tree for reasons not yet resolved, each with its cause as
 # measured. They run and report (xfail, not skip) so a fix shows up as XPASS; remove an
 # entry once its test passes again.
-KNOWN_FAILING: dict[str, str] = {
-    "tests/test_gcs_viser_ws.py::test_arm_takeoff_stick_and_helix_from_the_page": (
-        "with the position loop's rotor-drag feedforward the page's offboard helix (1.5 m/s, "
-        "r = 2 m, joined from 8 m away) is tracked 0.7-1.1 m off, never inside 0.5 m, in 2 of "
-        "3 runs; without the feedforward it passes; cause not found"
-    ),
-}
+KNOWN_FAILING: dict[str, str] = {}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
