@@ -26,9 +26,15 @@ from typing import Any
 
 import numpy as np
 
+from gcs import plan as qgc
 from gcs.commands import (
+    FENCE,
+    MISSION,
+    PLAN_NAMES,
+    RALLY,
     Actions,
     CommandSender,
+    MissionDownloader,
     MissionItem,
     MissionUploader,
     Outcome,
@@ -155,6 +161,9 @@ class GcsClient:
         self.commands = CommandSender(self.link.send, self.model)
         self.params = ParamClient(self.link.send, self.model)
         self.mission = MissionUploader(self.link.send, self.model)
+        self.downloader = MissionDownloader(self.link.send, self.model)
+        # What the vehicle holds as far as we know: the last plan uploaded or downloaded.
+        self.vehicle_plan: Plan | None = None
         self.actions = Actions(self.commands, self.params, self.model)
         self.sticks = VirtualSticks()
         self.lock = threading.RLock()
@@ -198,6 +207,7 @@ class GcsClient:
                 self.commands.handle(m, t)
                 self.params.handle(m, t)
                 self.mission.handle(m, t)
+                self.downloader.handle(m, t)
                 if m.get_type() == "PARAM_VALUE":
                     self._param_revision += 1
                 elif m.get_type() == "STATUSTEXT":
@@ -209,6 +219,7 @@ class GcsClient:
             self.commands.tick(t)
             self.params.tick(t)
             self.mission.tick(t)
+            self.downloader.tick(t)
             self._stream(t)
             if self.log is not None:
                 self.log.poll()
@@ -580,7 +591,8 @@ class GcsClient:
             return self._track(req)
 
     def fly_plan(self, plan: Plan) -> Request:
-        """Upload a QGroundControl plan's mission and start it (AUTO.MISSION)."""
+        """Upload a QGroundControl plan (geofence, rally points, mission) and start it
+        (AUTO.MISSION)."""
         with self.lock:
             t = self.clock()
             label = f"fly plan ({len(plan.items)} items)"
@@ -594,19 +606,103 @@ class GcsClient:
                     Request.refused(label, t, "arm first (the mission starts at once)")
                 )
             self._stop_sources()
-            items = [_int_frame(it) for it in plan.items]
             outer = Request(label, t)
             self.model.active_source = "plan (mission)"
 
             def uploaded(r: Request) -> None:
                 if not r.ok:
-                    outer.finish(r.outcome, r.t_done_s, f"upload: {r.reason or r.outcome.value}")
+                    outer.finish(r.outcome, r.t_done_s, r.reason or r.outcome.value)
                     return
                 start = self.actions.start_mission(r.t_done_s)
                 start.on_done(lambda s: outer.finish(s.outcome, s.t_done_s, s.reason))
 
-            self.mission.upload(items, t).on_done(uploaded)
+            self._upload_plan(plan, t).on_done(uploaded)
             return self._track(outer)
+
+    def upload_plan(self, plan: Plan) -> Request:
+        """Send a plan's geofence, rally points and mission to the vehicle, as
+        QGroundControl's Upload does: the three replace what the vehicle had (an empty
+        fence clears it). Accepted on the ground; nothing starts."""
+        with self.lock:
+            t = self.clock()
+            label = f"upload plan ({len(plan.items)} items)"
+            if not self.model.connected:
+                return self._track(Request.refused(label, t, "no vehicle connected"))
+            if not plan.items:
+                return self._track(Request.refused(label, t, "the plan has no mission items"))
+            return self._track(self._upload_plan(plan, t))
+
+    def _upload_plan(self, plan: Plan, t: float) -> Request:
+        try:
+            fence = [_int_frame(it) for it in qgc.fence_items(qgc.fence_zones(plan))]
+            rally = [_int_frame(it) for it in qgc.rally_items(qgc.rally_points(plan))]
+        except qgc.PlanError as exc:
+            return Request.refused("upload plan", t, str(exc))
+        mission = [_int_frame(it) for it in plan.items]
+        steps = [(FENCE, fence), (RALLY, rally), (MISSION, mission)]
+        outer = Request(f"upload plan ({len(mission)} items)", t)
+
+        def step(i: int, t_s: float) -> None:
+            if i == len(steps):
+                self.vehicle_plan = plan
+                outer.finish(Outcome.ACCEPTED, t_s)
+                return
+            mtype, items = steps[i]
+
+            def done(r: Request) -> None:
+                if not r.ok:
+                    what = PLAN_NAMES[mtype]
+                    outer.finish(r.outcome, r.t_done_s, f"{what}: {r.reason or r.outcome.value}")
+                else:
+                    step(i + 1, r.t_done_s)
+
+            self.mission.upload(items, t_s, mtype).on_done(done)
+
+        step(0, t)
+        return outer
+
+    def download_plan(self) -> Request:
+        """Read the vehicle's mission, geofence and rally points back (the mission
+        protocol's download); ``vehicle_plan`` holds them once the request is ok."""
+        with self.lock:
+            t = self.clock()
+            if not self.model.connected:
+                return self._track(Request.refused("download plan", t, "no vehicle connected"))
+            outer = Request("download plan", t)
+            order = (MISSION, FENCE, RALLY)
+
+            def step(i: int, t_s: float) -> None:
+                if i == len(order):
+                    got = self.downloader.items
+                    self.vehicle_plan = self._plan_from_vehicle(
+                        got[MISSION], got[FENCE], got[RALLY]
+                    )
+                    outer.finish(Outcome.ACCEPTED, t_s)
+                    return
+
+                def done(r: Request) -> None:
+                    if not r.ok:
+                        what = PLAN_NAMES[order[i]]
+                        outer.finish(
+                            r.outcome, r.t_done_s, f"{what}: {r.reason or r.outcome.value}"
+                        )
+                    else:
+                        step(i + 1, r.t_done_s)
+
+                self.downloader.download(t_s, order[i]).on_done(done)
+
+            step(0, t)
+            return self._track(outer)
+
+    def _plan_from_vehicle(
+        self, mission: list[MissionItem], fence: list[MissionItem], rally: list[MissionItem]
+    ) -> Plan:
+        m = self.model
+        items = [_plain_frame(it) for it in mission]
+        plan = Plan(items, m.home_lat_deg, m.home_lon_deg, m.home_alt_amsl_m)
+        plan.geofence = qgc.geofence_json(qgc.zones_from_items(fence))
+        plan.rally_points = qgc.rally_json(qgc.rally_from_items(rally))
+        return plan
 
     def _fly_mission(self, traj: Trajectory, t: float) -> Request:
         if not self.model.has_home:
@@ -691,6 +787,15 @@ _INT_FRAMES = {
     mavlink.MAV_FRAME_GLOBAL: mavlink.MAV_FRAME_GLOBAL_INT,
     mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
 }
+
+
+_PLAIN_FRAMES = {v: k for k, v in _INT_FRAMES.items()}
+
+
+def _plain_frame(it: MissionItem) -> MissionItem:
+    """A downloaded item in the frame a .plan names (QGroundControl writes 3, not 6)."""
+    return MissionItem(it.command, it.lat_deg, it.lon_deg, it.rel_alt_m, it.params,
+                       _PLAIN_FRAMES.get(it.frame, it.frame))  # fmt: skip
 
 
 def _int_frame(it: MissionItem) -> MissionItem:

@@ -386,6 +386,12 @@ def _check_name(name: str) -> None:
 # -- mission upload -------------------------------------------------------------------
 
 
+MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+FENCE = mavlink.MAV_MISSION_TYPE_FENCE
+RALLY = mavlink.MAV_MISSION_TYPE_RALLY
+PLAN_NAMES = {MISSION: "mission", FENCE: "geofence", RALLY: "rally points"}
+
+
 @dataclass(frozen=True, slots=True)
 class MissionItem:
     """One MISSION_ITEM_INT: ``command`` 16 waypoint, 22 takeoff, 21 land, 20 RTL..."""
@@ -397,72 +403,170 @@ class MissionItem:
     params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, NAN)
     frame: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 
-    def to_msg(self, target: int, seq: int) -> Any:
+    def to_msg(self, target: int, seq: int, mission_type: int = MISSION) -> Any:
+        current = 1 if seq == 0 and mission_type == MISSION else 0
         return mavlink.MAVLink_mission_item_int_message(
-            target, 1, seq, self.frame, self.command, 1 if seq == 0 else 0, 1,
+            target, 1, seq, self.frame, self.command, current, 1,
             *self.params, deg_to_e7(self.lat_deg), deg_to_e7(self.lon_deg),
-            float(self.rel_alt_m), mavlink.MAV_MISSION_TYPE_MISSION,
+            float(self.rel_alt_m), mission_type,
         )  # fmt: skip
+
+    @classmethod
+    def from_msg(cls, msg: Any) -> MissionItem:
+        """A MISSION_ITEM_INT as received (degE7 to degrees; NaN params kept)."""
+        params = (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4))
+        return cls(int(msg.command), msg.x / 1e7, msg.y / 1e7, float(msg.z), params,
+                   int(msg.frame))  # fmt: skip
+
+
+def _mission_type(msg: Any) -> int:
+    return int(getattr(msg, "mission_type", 0))
+
+
+def _ack_failure(model: VehicleModel, msg: Any, t_s: float) -> str:
+    name = mavlink.enums["MAV_MISSION_RESULT"].get(msg.type)
+    label = name.name if name is not None else str(msg.type)
+    return recent_warning(model, t_s) or label
 
 
 class MissionUploader:
-    """MISSION_COUNT → answer each MISSION_REQUEST_INT → MISSION_ACK, with retries."""
-
-    _KEY = mavlink.MAV_MISSION_TYPE_MISSION
+    """MISSION_COUNT → answer each MISSION_REQUEST_INT → MISSION_ACK, with retries; one
+    exchange per plan type (mission, geofence, rally points), as the vehicle keeps them."""
 
     def __init__(self, send: Send, model: VehicleModel) -> None:
         self._model = model
         self._flight: Retrier[int] = Retrier(send)
-        self._items: list[MissionItem] = []
-        self.items_sent = 0
+        self._items: dict[int, list[MissionItem]] = {}
+        self._sent: dict[int, int] = {}
 
     def _target(self) -> int:
         return self._model.sysid or 1
 
     @property
     def busy(self) -> bool:
-        return self._KEY in self._flight
+        return MISSION in self._flight
 
-    def upload(self, items: Sequence[MissionItem], t_s: float) -> Request:
-        if self.busy:
-            return Request.refused("mission upload", t_s, "an upload is already in progress")
-        if not items:
+    @property
+    def items_sent(self) -> int:
+        return self._sent.get(MISSION, 0)
+
+    def upload(
+        self, items: Sequence[MissionItem], t_s: float, mission_type: int = MISSION
+    ) -> Request:
+        what = PLAN_NAMES[mission_type]
+        if mission_type in self._flight:
+            return Request.refused(f"{what} upload", t_s, "an upload is already in progress")
+        if not items and mission_type == MISSION:
             raise ValueError("a mission needs at least one item")
-        self._items = list(items)
-        self.items_sent = 0
-        count = mavlink.MAVLink_mission_count_message(
-            self._target(), 1, len(items), mavlink.MAV_MISSION_TYPE_MISSION
-        )
-        req = Request(f"upload {len(items)} mission items", t_s)
-        return self._flight.start(self._KEY, req, count, t_s, MISSION_RETRIES, "mission answer")
+        self._items[mission_type] = list(items)
+        self._sent[mission_type] = 0
+        count = mavlink.MAVLink_mission_count_message(self._target(), 1, len(items), mission_type)
+        if mission_type == MISSION:
+            label = f"upload {len(items)} mission items"
+        else:
+            label = f"upload {what} ({len(items)} items)"
+        req = Request(label, t_s)
+        return self._flight.start(mission_type, req, count, t_s, MISSION_RETRIES, f"{what} answer")
 
     def handle(self, msg: Any, t_s: float) -> None:
-        req = self._flight.request(self._KEY)
-        if req is None or msg.get_srcSystem() != self._target():
-            return
         kind = msg.get_type()
         if kind not in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
             return
-        if getattr(msg, "mission_type", 0) != mavlink.MAV_MISSION_TYPE_MISSION:
+        mtype = _mission_type(msg)
+        req = self._flight.request(mtype)
+        if req is None or msg.get_srcSystem() != self._target():
             return
+        items = self._items[mtype]
         if kind == "MISSION_ACK":
-            self._flight.pop(self._KEY)
+            self._flight.pop(mtype)
             if msg.type != mavlink.MAV_MISSION_ACCEPTED:
-                name = mavlink.enums["MAV_MISSION_RESULT"].get(msg.type)
-                label = name.name if name is not None else str(msg.type)
-                req.finish(Outcome.DENIED, t_s, recent_warning(self._model, t_s) or label)
-            elif self.items_sent < len(self._items):
+                req.finish(Outcome.DENIED, t_s, _ack_failure(self._model, msg, t_s))
+            elif self._sent[mtype] < len(items):
                 req.finish(Outcome.FAILED, t_s, "ACK before all items were sent")
             else:
                 req.finish(Outcome.ACCEPTED, t_s)
             return
-        if not 0 <= msg.seq < len(self._items):
-            self._flight.pop(self._KEY)
+        if not 0 <= msg.seq < len(items):
+            self._flight.pop(mtype)
             req.finish(Outcome.FAILED, t_s, f"vehicle asked for item {msg.seq}")
             return
-        item = self._items[msg.seq].to_msg(self._target(), msg.seq)
-        self._flight.advance(self._KEY, item, t_s, MISSION_RETRIES)
-        self.items_sent = max(self.items_sent, msg.seq + 1)
+        item = items[msg.seq].to_msg(self._target(), msg.seq, mtype)
+        self._flight.advance(mtype, item, t_s, MISSION_RETRIES)
+        self._sent[mtype] = max(self._sent[mtype], msg.seq + 1)
+
+    def tick(self, t_s: float) -> None:
+        self._flight.tick(t_s)
+
+
+class MissionDownloader:
+    """MISSION_REQUEST_LIST → MISSION_COUNT → MISSION_REQUEST_INT per item → MISSION_ITEM_INT,
+    then our MISSION_ACK; ``items[type]`` holds what the vehicle has once the request is ok."""
+
+    def __init__(self, send: Send, model: VehicleModel) -> None:
+        self._send = send
+        self._model = model
+        self._flight: Retrier[int] = Retrier(send)
+        self._partial: dict[int, list[MissionItem | None]] = {}
+        self.items: dict[int, list[MissionItem]] = {}
+
+    def _target(self) -> int:
+        return self._model.sysid or 1
+
+    def download(self, t_s: float, mission_type: int = MISSION) -> Request:
+        what = PLAN_NAMES[mission_type]
+        if mission_type in self._flight:
+            return Request.refused(f"{what} download", t_s, "a download is already in progress")
+        ask = mavlink.MAVLink_mission_request_list_message(self._target(), 1, mission_type)
+        req = Request(f"download {what}", t_s)
+        self._partial.pop(mission_type, None)
+        return self._flight.start(mission_type, req, ask, t_s, MISSION_RETRIES, f"{what} count")
+
+    def _ask(self, mtype: int, t_s: float) -> None:
+        slots = self._partial[mtype]
+        seq = next(i for i, it in enumerate(slots) if it is None)
+        msg = mavlink.MAVLink_mission_request_int_message(self._target(), 1, seq, mtype)
+        self._flight.advance(mtype, msg, t_s, MISSION_RETRIES)
+
+    def _finish(self, mtype: int, items: list[MissionItem], t_s: float) -> None:
+        req = self._flight.pop(mtype)
+        self.items[mtype] = items
+        ack = mavlink.MAVLink_mission_ack_message(
+            self._target(), 1, mavlink.MAV_MISSION_ACCEPTED, mtype
+        )
+        self._send(ack)
+        if req is not None:
+            req.finish(Outcome.ACCEPTED, t_s)
+
+    def handle(self, msg: Any, t_s: float) -> None:
+        kind = msg.get_type()
+        if kind not in ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK"):
+            return
+        mtype = _mission_type(msg)
+        req = self._flight.request(mtype)
+        if req is None or msg.get_srcSystem() != self._target():
+            return
+        if kind == "MISSION_ACK":
+            if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                self._flight.pop(mtype)
+                req.finish(Outcome.DENIED, t_s, _ack_failure(self._model, msg, t_s))
+            return
+        if kind == "MISSION_COUNT":
+            if mtype in self._partial:
+                return  # a repeated answer to a resent request
+            self._partial[mtype] = [None] * int(msg.count)
+            if msg.count == 0:
+                self._finish(mtype, [], t_s)
+            else:
+                self._ask(mtype, t_s)
+            return
+        slots = self._partial.get(mtype)
+        if slots is None or not 0 <= msg.seq < len(slots):
+            return
+        slots[msg.seq] = MissionItem.from_msg(msg)
+        if all(it is not None for it in slots):
+            self._finish(mtype, [it for it in slots if it is not None], t_s)
+        else:
+            self._ask(mtype, t_s)
 
     def tick(self, t_s: float) -> None:
         self._flight.tick(t_s)

@@ -128,3 +128,111 @@ def test_the_sample_plan_flies_through_its_waypoints_on_the_real_vehicle(vehicle
         assert ok, f"never within 1.5 m of waypoint {target}; at {m.pos_ned_m[:2]}"
     assert all(seen)
     assert c.wait_for(lambda: m.mode in ("AUTO.RTL", "AUTO.LAND") or not m.armed, 60), m.mode
+
+
+FENCED = Path(__file__).parent / "data" / "fence_rally.plan"
+
+
+def test_a_plan_with_geofence_and_rally_points_reads_and_writes_back_equal(tmp_path: Path):
+    p = qgc.load(FENCED)
+    zones = qgc.fence_zones(p)
+    assert [type(z).__name__ for z in zones] == ["FencePolygon", "FenceCircle"]
+    poly, circle = zones
+    assert isinstance(poly, qgc.FencePolygon) and poly.inclusion and len(poly.vertices_deg) == 4
+    assert isinstance(circle, qgc.FenceCircle) and not circle.inclusion
+    assert circle.radius_m == 5.0
+    assert [r.rel_alt_m for r in qgc.rally_points(p)] == [10.0, 10.0]
+    # The MAVLink fence plan: one item per polygon vertex carrying the count, one circle.
+    items = qgc.fence_items(zones)
+    assert [it.command for it in items] == [5001] * 4 + [5004]
+    assert all(it.params[0] == 4 for it in items[:4]) and items[4].params[0] == 5.0
+    assert qgc.zones_from_items(items) == zones
+    rally = qgc.rally_items(qgc.rally_points(p))
+    assert qgc.rally_from_items(rally) == qgc.rally_points(p)
+    # Sections rebuilt from the typed zones are the file's, key for key.
+    original = json.loads(FENCED.read_text())
+    assert qgc.geofence_json(zones) == original["geoFence"]
+    assert qgc.rally_json(qgc.rally_points(p)) == original["rallyPoints"]
+    out = tmp_path / "back.plan"
+    qgc.save(p, out)
+    back = json.loads(out.read_text())
+    assert back["geoFence"] == original["geoFence"]
+    assert back["rallyPoints"] == original["rallyPoints"]
+
+
+@pytest.mark.parametrize(
+    ("fence", "needle"),
+    [
+        ('{"polygons": [{"polygon": [[1, 2], [1, 3]]}]}', "3 or more"),
+        ('{"circles": [{"circle": {"center": [1, 2], "radius": 0}}]}', "radius must be > 0"),
+        ('{"circles": [{"circle": {"center": [91, 2], "radius": 5}}]}', "not a latitude"),
+        ('{"circles": [{"radius": 5}]}', "expected {circle"),
+    ],
+)
+def test_a_bad_geofence_is_refused_on_import(fence: str, needle: str):
+    text = (
+        '{"fileType": "Plan", "mission": {"plannedHomePosition": [1, 2, 3], "items": []}, '
+        f'"geoFence": {fence}}}'
+    )
+    with pytest.raises(qgc.PlanError) as exc:
+        qgc.from_json(text)
+    assert needle in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_the_fenced_plan_uploads_downloads_equal_flies_and_its_fence_holds(vehicle: GcsClient):
+    c = vehicle
+    m = c.model
+    p = qgc.load(FENCED)
+    r = c.upload_plan(p)
+    assert c.wait_for(lambda: r.done, 30) and r.ok, r.summary()
+    # What the vehicle holds, read back over the mission protocol, is the file's plan.
+    r = c.download_plan()
+    assert c.wait_for(lambda: r.done, 30) and r.ok, r.summary()
+    got = c.vehicle_plan
+    assert got is not None
+    assert [(it.command, it.frame) for it in got.items] == [
+        (it.command, it.frame) for it in p.items
+    ]
+    for a, b in zip(got.items, p.items, strict=True):
+        if math.isfinite(b.lat_deg) and b.command != 20:
+            assert abs(a.lat_deg - b.lat_deg) < 1e-7 and abs(a.lon_deg - b.lon_deg) < 1e-7
+            assert a.rel_alt_m == pytest.approx(b.rel_alt_m)
+    zones_back = qgc.fence_zones(got)
+    for a, b in zip(zones_back, qgc.fence_zones(p), strict=True):
+        assert type(a) is type(b) and a.inclusion == b.inclusion
+    assert _close_fences(zones_back, qgc.fence_zones(p)), zones_back
+    assert [(round(x.lat_deg, 7), round(x.lon_deg, 7)) for x in qgc.rally_points(got)] == [
+        (x.lat_deg, x.lon_deg) for x in qgc.rally_points(p)
+    ]
+    # It flies: arm, fly the plan, reach the last waypoint.
+    r = c.arm()
+    assert c.wait_for(lambda: r.done, 5) and r.ok, r.summary()
+    r = c.fly_plan(p)
+    assert c.wait_for(lambda: r.done, 30) and r.ok, r.summary()
+    assert c.wait_for(lambda: m.mode == "AUTO.MISSION", 5), m.mode
+    assert c.wait_for(lambda: m.mission_seq >= 3, 90), m.mission_seq
+    # Out through the fence's east side (about 25 m east of home): the vehicle breaches
+    # and holds (GF_ACTION = 2) with PX4's message.
+    assert m.home_ned_m is not None
+    r = c.reposition(float(m.home_ned_m[0]), float(m.home_ned_m[1]) + 45.0)
+    assert c.wait_for(lambda: r.done, 10) and r.ok, r.summary()
+    assert c.wait_for(lambda: any("Geofence violated" in s.text for s in m.statustexts), 60), [
+        s.text for s in m.statustexts
+    ][-5:]
+    assert c.wait_for(lambda: m.mode == "AUTO.LOITER", 10), m.mode
+    assert float(m.pos_ned_m[1] - m.home_ned_m[1]) < 40.0  # stopped short of the point
+
+
+def _close_fences(a: list[qgc.FenceZone], b: list[qgc.FenceZone]) -> bool:
+    """Equal to the 1e-7 degree (1 cm) the MAVLink fence items carry."""
+    for za, zb in zip(a, b, strict=True):
+        if isinstance(za, qgc.FencePolygon) and isinstance(zb, qgc.FencePolygon):
+            pa, pb = np.array(za.vertices_deg), np.array(zb.vertices_deg)
+            if pa.shape != pb.shape or np.max(np.abs(pa - pb)) > 1.5e-7:
+                return False
+        elif isinstance(za, qgc.FenceCircle) and isinstance(zb, qgc.FenceCircle):
+            if abs(za.lat_deg - zb.lat_deg) > 1.5e-7 or za.radius_m != zb.radius_m:
+                return False
+        else:
+            return False
+    return True
