@@ -26,7 +26,7 @@ import viser
 
 from gcs.client import GcsClient
 from gcs.replay import ReplaySource
-from gcs.view import fly, instruments, params, plots, replay, sticks, trajectory
+from gcs.view import fly, instruments, params, plan, plots, replay, sticks, trajectory
 from gcs.view.plots import PLOT_RATE_HZ, PLOT_WINDOWS_S
 from gcs.view.scene import Scene
 from gcs.view.source import LiveSource, Panel, Pilot, ReplayFeed, Snapshot, Source, as_source
@@ -101,6 +101,7 @@ class GcsView:
         self.btn_fit.on_click(lambda e: self._fit(e.client))
         self._follow_anchor: np.ndarray | None = None
         self.fly_to_dialog: tuple[Any, Any] | None = None
+        self._pointer_on = False
         self.answer = Answer(gui)
         tabs = gui.add_tab_group()
         match self.source:
@@ -111,13 +112,18 @@ class GcsView:
                     self.sticks = sticks.build(gui, pilot, self.answer)
                 with tabs.add_tab("Trajectory"):
                     self.trajectory = trajectory.build(gui, pilot, self.answer)
+                with tabs.add_tab("Plan"):
+                    self.plan = plan.build(gui, self.server.scene, pilot, self.answer)
                 with tabs.add_tab("Plots"):
                     self.plots = plots.build(gui, has_ghost=False)
                 with tabs.add_tab("Params"):
                     self.params = params.build(gui, pilot, self.answer)
                 self.follow = self.fly.follow
-                self.fly.click_to_fly.on_update(lambda _: self._click_to_fly(pilot))
-                panels: list[Panel] = [self.fly, self.sticks, self.trajectory, self.params]
+                self.fly.click_to_fly.on_update(lambda _: self._clicks_changed(pilot, "fly"))
+                self.plan.clicks.on_update(lambda _: self._clicks_changed(pilot, "plan"))
+                panels: list[Panel] = [
+                    self.fly, self.sticks, self.trajectory, self.plan, self.params
+                ]  # fmt: skip
                 self._expose_live_widgets()
             case ReplayFeed(controls=controls, has_ghost=has_ghost):
                 with tabs.add_tab("Replay"):
@@ -183,19 +189,45 @@ class GcsView:
         client.camera.position = tuple(p + FOLLOW_OFFSET_M)
         client.camera.look_at = tuple(p)  # after the position, which would move it
 
-    def _click_to_fly(self, pilot: Pilot) -> None:
+    def _clicks_changed(self, pilot: Pilot, which: str) -> None:
+        """One use for a ground click at a time: flying there (Fly tab) or planning (Plan
+        tab); turning one on turns the other off."""
         scene = self.server.scene
-        if not self.fly.click_to_fly.value:
-            scene.remove_pointer_callback()
+        flying = bool(self.fly.click_to_fly.value)
+        planning = self.plan.clicks.value != plan.ClickAction.OFF.value
+        if flying and planning:
+            if which == "fly":
+                self.plan.clicks.value = plan.ClickAction.OFF.value
+            else:
+                self.fly.click_to_fly.value = False
+            return  # the assignment above calls back here with one of them on
+        if not (flying or planning):
+            if self._pointer_on:
+                scene.remove_pointer_callback()
+                self._pointer_on = False
+            return
+        if self._pointer_on:
             return
 
         @scene.on_pointer_event("click")
         def _(event: viser.ScenePointerEvent) -> None:
             point = ground_point(event.ray_origin, event.ray_direction)
             if point is None:
-                self.answer.say("click the ground to fly there (that click missed it)")
+                self.answer.say("click the ground (that click missed it)")
                 return
-            self.confirm_fly_to(event.client, pilot, point)
+            self.ground_click(event.client, pilot, point)
+
+        self._pointer_on = True
+
+    def ground_click(
+        self, client: viser.ClientHandle | None, pilot: Pilot, point_enu: tuple[float, float]
+    ) -> None:
+        """A click that met the ground at ``point_enu`` (east, north in the local frame)."""
+        if self.fly.click_to_fly.value:
+            if client is not None:
+                self.confirm_fly_to(client, pilot, point_enu)
+        elif self.plan.clicks.value != plan.ClickAction.OFF.value:
+            self.plan.on_ground_click(point_enu[1], point_enu[0])
 
     def confirm_fly_to(
         self, client: viser.ClientHandle, pilot: Pilot, point_enu: tuple[float, float]

@@ -19,6 +19,7 @@ from gcs.client import FlyVia, GcsClient, StickAxis, StickPositions
 from gcs.commands import Request
 from gcs.logtools import Event, LoadedLog
 from gcs.param_meta import ParamMetadata
+from gcs.plan import Plan
 from gcs.replay import GhostTrack, ReplaySource, ReplayTimeline
 from gcs.sticks import StickStyle
 from gcs.trajectories import Trajectory
@@ -60,6 +61,7 @@ class Snapshot:
     ghost: Ghost | None = None
     refusal: Request | None = None  # the vehicle's latest refusal after an acceptance
     refusal_serial: int = 0
+    vehicle_plan: Plan | None = None  # what the vehicle holds: last uploaded or downloaded
 
 
 @runtime_checkable
@@ -116,6 +118,9 @@ class Pilot(Protocol):
     def refresh_params(self) -> None: ...
     def check_feasible(self, traj: Trajectory) -> str | None: ...
     def reposition(self, north_m: float, east_m: float) -> Request: ...
+    def upload_plan(self, plan: Plan) -> Request: ...
+    def fly_plan(self, plan: Plan) -> Request: ...
+    def download_plan(self) -> Request: ...
 
 
 class ReplayControls(Protocol):
@@ -174,6 +179,7 @@ class LiveSource:
             param_revision=c.param_revision,
             refusal=c.refusal,
             refusal_serial=c.refusal_serial,
+            vehicle_plan=c.vehicle_plan,
         )
 
 
