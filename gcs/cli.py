@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
 from gcs.access import TOKEN_ENV, TokenError, TokenProxy, guarded_upstream, resolve_token
+from gcs.gamepad import EvdevBackend, Gamepad, GamepadError, PygameBackend
 from gcs.link import LinkError, UdpLink, parse_endpoint
 from gcs.logtools import LogError
 from gcs.param_meta import ParamMetadata, ParamMetaError
@@ -111,6 +112,12 @@ def _add_client_options(p: argparse.ArgumentParser, defaults: argparse.Namespace
         metavar="FILE",
         default=None if defaults is not None else argparse.SUPPRESS,
         help="the vehicle's parameters.json (PX4 component metadata) for the parameter editor",
+    )
+    p.add_argument(
+        "--gamepad",
+        metavar="SPEC",
+        default=None if defaults is not None else argparse.SUPPRESS,
+        help="a host gamepad for the sticks: pygame[:INDEX] (SDL2) or evdev:/dev/input/eventN",
     )
 
 
@@ -340,6 +347,24 @@ def _finish_param_meta_fetch(
     return None
 
 
+def open_gamepad(spec: str) -> Gamepad:
+    """``pygame``, ``pygame:1`` or ``evdev:/dev/input/event3``; a bad spec, a missing
+    backend or no device is one CliError line."""
+    kind, _, where = spec.partition(":")
+    try:
+        if kind == "pygame":
+            if where and not where.isdigit():
+                raise CliError(f"--gamepad pygame:INDEX needs a joystick number, got {where!r}")
+            return Gamepad(PygameBackend(int(where or 0)))
+        if kind == "evdev":
+            if not where:
+                raise CliError("--gamepad evdev:PATH needs a device, e.g. evdev:/dev/input/event3")
+            return Gamepad(EvdevBackend(where))
+    except GamepadError as exc:
+        raise CliError(str(exc)) from None
+    raise CliError(f"--gamepad: use pygame[:INDEX] or evdev:PATH, not {spec!r}")
+
+
 def _serve(
     args: argparse.Namespace,
     link: UdpLink,
@@ -352,6 +377,8 @@ def _serve(
     log = None if args.no_log else ConnectionLog(args.logs, time.time)
     client = GcsClient(link, log=log, param_meta=param_meta)
     try:
+        if getattr(args, "gamepad", None):
+            client.attach_gamepad(open_gamepad(args.gamepad))
         view = _Page(client, args)
     except CliError:
         client.close()

@@ -41,6 +41,7 @@ from gcs.commands import (
     ParamClient,
     Request,
 )
+from gcs.gamepad import Gamepad, GamepadError
 from gcs.link import Link
 from gcs.param_meta import ParamMetadata, ParamValueError
 from gcs.plan import Plan
@@ -72,6 +73,7 @@ GRAVITY_M_S2 = 9.81
 OFFBOARD_REFUSAL_PREFIX = "Offboard:"
 DEFAULT_HOVER_THRUST = 0.5
 TRANSIT_SPEED_M_S = 1.0
+GAMEPAD_KEEP_S = 0.3  # a gamepad reading holds the sticks this long (read at 25 Hz)
 
 
 class FlyVia(enum.Enum):
@@ -164,6 +166,8 @@ class GcsClient:
         self.downloader = MissionDownloader(self.link.send, self.model)
         # What the vehicle holds as far as we know: the last plan uploaded or downloaded.
         self.vehicle_plan: Plan | None = None
+        self.gamepad: Gamepad | None = None
+        self.gamepad_status = ""
         self.actions = Actions(self.commands, self.params, self.model)
         self.sticks = VirtualSticks()
         self.lock = threading.RLock()
@@ -335,6 +339,8 @@ class GcsClient:
                 mavlink.MAVLink_manual_control_message(self._target(), 0, 0, centre, 0, 0)
             )
         if self._sticks_on:
+            if self.gamepad is not None and t >= self._next_stick_s:
+                self._read_gamepad(t)
             self.sticks.tick(t)
             if t >= self._next_stick_s:
                 self._next_stick_s = _next_tick(self._next_stick_s, t, MANUAL_CONTROL_RATE_HZ)
@@ -358,6 +364,28 @@ class GcsClient:
             self._mode_switch = None
             inner = self.actions.set_mode(sw.mode, t)
             inner.on_done(lambda r: self._mode_done(sw, r))
+
+    def _read_gamepad(self, t: float) -> None:
+        assert self.gamepad is not None
+        try:
+            cmd = self.gamepad.read()
+            why = f"{self.gamepad.backend.name}: lost"
+        except GamepadError as exc:
+            cmd, why = None, str(exc)
+        if cmd is None:
+            # Gone: the sticks spring back (throttle stays) as a released virtual stick.
+            self.gamepad_status = why
+            return
+        self.gamepad_status = f"{self.gamepad.backend.name}: reading"
+        # Kept a little past the next reading: a backend that stalls springs back.
+        self.sticks.move_left(cmd.throttle, cmd.yaw, t, GAMEPAD_KEEP_S)
+        self.sticks.move_right(cmd.pitch, cmd.roll, t, GAMEPAD_KEEP_S)
+
+    def attach_gamepad(self, gamepad: Gamepad | None) -> None:
+        """Take stick positions from a host gamepad while sticks are on (None: detach)."""
+        with self.lock:
+            self.gamepad = gamepad
+            self.gamepad_status = "" if gamepad is None else f"{gamepad.backend.name}: attached"
 
     def _mode_done(self, sw: _ModeSwitch, r: Request) -> None:
         self._manual_bridge = False
