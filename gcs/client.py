@@ -26,21 +26,29 @@ from typing import Any
 
 import numpy as np
 
+from gcs import plan as qgc
 from gcs.commands import (
+    FENCE,
+    MISSION,
+    PLAN_NAMES,
+    RALLY,
     Actions,
     CommandSender,
+    MissionDownloader,
     MissionItem,
     MissionUploader,
     Outcome,
     ParamClient,
     Request,
 )
+from gcs.gamepad import Gamepad, GamepadError
 from gcs.link import Link
 from gcs.param_meta import ParamMetadata, ParamValueError
 from gcs.plan import Plan
 from gcs.sticks import MANUAL_CONTROL_RATE_HZ, StickStyle, VirtualSticks
 from gcs.tlog import ConnectionLog
 from gcs.trajectories import Trajectory, TrajectoryError, transit
+from gcs.vehicle_clock import VehicleClock
 from gcs.vehicle_model import VehicleModel
 from mavcommon.dialect import mavlink2 as mavlink
 from mavcommon.modes import Px4Mode
@@ -65,6 +73,7 @@ GRAVITY_M_S2 = 9.81
 OFFBOARD_REFUSAL_PREFIX = "Offboard:"
 DEFAULT_HOVER_THRUST = 0.5
 TRANSIT_SPEED_M_S = 1.0
+GAMEPAD_KEEP_S = 0.3  # a gamepad reading holds the sticks this long (read at 25 Hz)
 
 
 class FlyVia(enum.Enum):
@@ -110,11 +119,28 @@ class _ModeSwitch:
 
 @dataclass
 class ActiveTrajectory:
+    """A trajectory being streamed. Its time runs on the vehicle's clock when the vehicle
+    reports one (a simulator at 2x flies the feedforward velocity in its own seconds),
+    else on ours."""
+
     trajectory: Trajectory
     t0_s: float | None = None  # None until OFFBOARD is accepted
+    on_vehicle_clock: bool = False
+    last_elapsed_s: float = 0.0
 
-    def elapsed_s(self, now_s: float) -> float:
-        return 0.0 if self.t0_s is None else now_s - self.t0_s
+    def start(self, local_s: float, clock: VehicleClock) -> None:
+        vehicle_s = clock.now_s(local_s)
+        self.on_vehicle_clock = vehicle_s is not None
+        self.t0_s = local_s if vehicle_s is None else vehicle_s
+
+    def elapsed_s(self, local_s: float, clock: VehicleClock) -> float:
+        if self.t0_s is None:
+            return 0.0
+        now_s = clock.now_s(local_s) if self.on_vehicle_clock else local_s
+        if now_s is not None:
+            # Held, not stepped back, if the vehicle reboots mid-flight.
+            self.last_elapsed_s = max(self.last_elapsed_s, now_s - self.t0_s)
+        return self.last_elapsed_s
 
 
 class GcsClient:
@@ -137,6 +163,11 @@ class GcsClient:
         self.commands = CommandSender(self.link.send, self.model)
         self.params = ParamClient(self.link.send, self.model)
         self.mission = MissionUploader(self.link.send, self.model)
+        self.downloader = MissionDownloader(self.link.send, self.model)
+        # What the vehicle holds as far as we know: the last plan uploaded or downloaded.
+        self.vehicle_plan: Plan | None = None
+        self.gamepad: Gamepad | None = None
+        self.gamepad_status = ""
         self.actions = Actions(self.commands, self.params, self.model)
         self.sticks = VirtualSticks()
         self.lock = threading.RLock()
@@ -180,6 +211,7 @@ class GcsClient:
                 self.commands.handle(m, t)
                 self.params.handle(m, t)
                 self.mission.handle(m, t)
+                self.downloader.handle(m, t)
                 if m.get_type() == "PARAM_VALUE":
                     self._param_revision += 1
                 elif m.get_type() == "STATUSTEXT":
@@ -191,6 +223,7 @@ class GcsClient:
             self.commands.tick(t)
             self.params.tick(t)
             self.mission.tick(t)
+            self.downloader.tick(t)
             self._stream(t)
             if self.log is not None:
                 self.log.poll()
@@ -306,6 +339,8 @@ class GcsClient:
                 mavlink.MAVLink_manual_control_message(self._target(), 0, 0, centre, 0, 0)
             )
         if self._sticks_on:
+            if self.gamepad is not None and t >= self._next_stick_s:
+                self._read_gamepad(t)
             self.sticks.tick(t)
             if t >= self._next_stick_s:
                 self._next_stick_s = _next_tick(self._next_stick_s, t, MANUAL_CONTROL_RATE_HZ)
@@ -317,7 +352,7 @@ class GcsClient:
         if self.trajectory is not None and t >= self._next_traj_s:
             self._next_traj_s = _next_tick(self._next_traj_s, t, TRAJECTORY_RATE_HZ)
             tr = self.trajectory
-            ts = tr.elapsed_s(t)
+            ts = tr.elapsed_s(t, self.model.vehicle_clock)
             self.link.send(tr.trajectory.setpoint_message(ts, self._target(), self._boot_ms(t)))
             self.model.setpoint_pos_ned_m = tr.trajectory.sample(ts)[0]
             if tr.t0_s is not None and ts > tr.trajectory.duration_s + 0.5:
@@ -330,10 +365,32 @@ class GcsClient:
             inner = self.actions.set_mode(sw.mode, t)
             inner.on_done(lambda r: self._mode_done(sw, r))
 
+    def _read_gamepad(self, t: float) -> None:
+        assert self.gamepad is not None
+        try:
+            cmd = self.gamepad.read()
+            why = f"{self.gamepad.backend.name}: lost"
+        except GamepadError as exc:
+            cmd, why = None, str(exc)
+        if cmd is None:
+            # Gone: the sticks spring back (throttle stays) as a released virtual stick.
+            self.gamepad_status = why
+            return
+        self.gamepad_status = f"{self.gamepad.backend.name}: reading"
+        # Kept a little past the next reading: a backend that stalls springs back.
+        self.sticks.move_left(cmd.throttle, cmd.yaw, t, GAMEPAD_KEEP_S)
+        self.sticks.move_right(cmd.pitch, cmd.roll, t, GAMEPAD_KEEP_S)
+
+    def attach_gamepad(self, gamepad: Gamepad | None) -> None:
+        """Take stick positions from a host gamepad while sticks are on (None: detach)."""
+        with self.lock:
+            self.gamepad = gamepad
+            self.gamepad_status = "" if gamepad is None else f"{gamepad.backend.name}: attached"
+
     def _mode_done(self, sw: _ModeSwitch, r: Request) -> None:
         self._manual_bridge = False
         if r.ok and self.trajectory is not None and sw.mode is Px4Mode.OFFBOARD:
-            self.trajectory.t0_s = r.t_done_s
+            self.trajectory.start(r.t_done_s, self.model.vehicle_clock)
         if not r.ok:
             self._stop_sources()
         sw.request.finish(r.outcome, r.t_done_s, r.reason)
@@ -562,7 +619,8 @@ class GcsClient:
             return self._track(req)
 
     def fly_plan(self, plan: Plan) -> Request:
-        """Upload a QGroundControl plan's mission and start it (AUTO.MISSION)."""
+        """Upload a QGroundControl plan (geofence, rally points, mission) and start it
+        (AUTO.MISSION)."""
         with self.lock:
             t = self.clock()
             label = f"fly plan ({len(plan.items)} items)"
@@ -576,19 +634,103 @@ class GcsClient:
                     Request.refused(label, t, "arm first (the mission starts at once)")
                 )
             self._stop_sources()
-            items = [_int_frame(it) for it in plan.items]
             outer = Request(label, t)
             self.model.active_source = "plan (mission)"
 
             def uploaded(r: Request) -> None:
                 if not r.ok:
-                    outer.finish(r.outcome, r.t_done_s, f"upload: {r.reason or r.outcome.value}")
+                    outer.finish(r.outcome, r.t_done_s, r.reason or r.outcome.value)
                     return
                 start = self.actions.start_mission(r.t_done_s)
                 start.on_done(lambda s: outer.finish(s.outcome, s.t_done_s, s.reason))
 
-            self.mission.upload(items, t).on_done(uploaded)
+            self._upload_plan(plan, t).on_done(uploaded)
             return self._track(outer)
+
+    def upload_plan(self, plan: Plan) -> Request:
+        """Send a plan's geofence, rally points and mission to the vehicle, as
+        QGroundControl's Upload does: the three replace what the vehicle had (an empty
+        fence clears it). Accepted on the ground; nothing starts."""
+        with self.lock:
+            t = self.clock()
+            label = f"upload plan ({len(plan.items)} items)"
+            if not self.model.connected:
+                return self._track(Request.refused(label, t, "no vehicle connected"))
+            if not plan.items:
+                return self._track(Request.refused(label, t, "the plan has no mission items"))
+            return self._track(self._upload_plan(plan, t))
+
+    def _upload_plan(self, plan: Plan, t: float) -> Request:
+        try:
+            fence = [_int_frame(it) for it in qgc.fence_items(qgc.fence_zones(plan))]
+            rally = [_int_frame(it) for it in qgc.rally_items(qgc.rally_points(plan))]
+        except qgc.PlanError as exc:
+            return Request.refused("upload plan", t, str(exc))
+        mission = [_int_frame(it) for it in plan.items]
+        steps = [(FENCE, fence), (RALLY, rally), (MISSION, mission)]
+        outer = Request(f"upload plan ({len(mission)} items)", t)
+
+        def step(i: int, t_s: float) -> None:
+            if i == len(steps):
+                self.vehicle_plan = plan
+                outer.finish(Outcome.ACCEPTED, t_s)
+                return
+            mtype, items = steps[i]
+
+            def done(r: Request) -> None:
+                if not r.ok:
+                    what = PLAN_NAMES[mtype]
+                    outer.finish(r.outcome, r.t_done_s, f"{what}: {r.reason or r.outcome.value}")
+                else:
+                    step(i + 1, r.t_done_s)
+
+            self.mission.upload(items, t_s, mtype).on_done(done)
+
+        step(0, t)
+        return outer
+
+    def download_plan(self) -> Request:
+        """Read the vehicle's mission, geofence and rally points back (the mission
+        protocol's download); ``vehicle_plan`` holds them once the request is ok."""
+        with self.lock:
+            t = self.clock()
+            if not self.model.connected:
+                return self._track(Request.refused("download plan", t, "no vehicle connected"))
+            outer = Request("download plan", t)
+            order = (MISSION, FENCE, RALLY)
+
+            def step(i: int, t_s: float) -> None:
+                if i == len(order):
+                    got = self.downloader.items
+                    self.vehicle_plan = self._plan_from_vehicle(
+                        got[MISSION], got[FENCE], got[RALLY]
+                    )
+                    outer.finish(Outcome.ACCEPTED, t_s)
+                    return
+
+                def done(r: Request) -> None:
+                    if not r.ok:
+                        what = PLAN_NAMES[order[i]]
+                        outer.finish(
+                            r.outcome, r.t_done_s, f"{what}: {r.reason or r.outcome.value}"
+                        )
+                    else:
+                        step(i + 1, r.t_done_s)
+
+                self.downloader.download(t_s, order[i]).on_done(done)
+
+            step(0, t)
+            return self._track(outer)
+
+    def _plan_from_vehicle(
+        self, mission: list[MissionItem], fence: list[MissionItem], rally: list[MissionItem]
+    ) -> Plan:
+        m = self.model
+        items = [_plain_frame(it) for it in mission]
+        plan = Plan(items, m.home_lat_deg, m.home_lon_deg, m.home_alt_amsl_m)
+        plan.geofence = qgc.geofence_json(qgc.zones_from_items(fence))
+        plan.rally_points = qgc.rally_json(qgc.rally_from_items(rally))
+        return plan
 
     def _fly_mission(self, traj: Trajectory, t: float) -> Request:
         if not self.model.has_home:
@@ -673,6 +815,15 @@ _INT_FRAMES = {
     mavlink.MAV_FRAME_GLOBAL: mavlink.MAV_FRAME_GLOBAL_INT,
     mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
 }
+
+
+_PLAIN_FRAMES = {v: k for k, v in _INT_FRAMES.items()}
+
+
+def _plain_frame(it: MissionItem) -> MissionItem:
+    """A downloaded item in the frame a .plan names (QGroundControl writes 3, not 6)."""
+    return MissionItem(it.command, it.lat_deg, it.lon_deg, it.rel_alt_m, it.params,
+                       _PLAIN_FRAMES.get(it.frame, it.frame))  # fmt: skip
 
 
 def _int_frame(it: MissionItem) -> MissionItem:
