@@ -140,7 +140,7 @@ class OuterLoopSpec:
     (its bandwidth: the attitude-P around a rate loop 4× faster closes at about K).
 
     Each loop is the PID of ``design_pid_double_integrator`` at (ω_n, ζ) with its integral
-    pole at ``integral_pole_fraction``·ω_n; ``controllers.design.design_outer_loops``
+    pole at ``integral_pole_fraction``·ω_n; ``controllers.outer_design.design_outer_loops``
     checks it on the linear cascade (the attitude loop as designed, the motor lag) and
     reports its poles, damping and disturbance rejection. The observer runs at
     ``observer_bandwidth_fraction``·K: faster than the position loop, no faster than

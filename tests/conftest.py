@@ -39,6 +39,22 @@ GCS_LOCAL_BASE = 18570
 API_LOCAL_BASE = 14580
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the vehicle's numba kernels once, in this process, before any test starts one.
+
+    A fresh checkout has no kernel cache: its first ``sitl run`` compiles the plant, the
+    sensors and the navigation filter (~15 s of CPU), and on a loaded machine that first
+    start alone ran past START_TIMEOUT_S. Flying one in-process vehicle to "ready to arm"
+    writes the cache (next to the sources, as ``cache=True`` does) that every later start
+    reads.
+    """
+    from sitl.vehicle import SitlVehicle, VehicleConfig
+
+    vehicle = SitlVehicle(VehicleConfig())
+    for _ in range(500):
+        vehicle.step()
+
+
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "slow: a system test that needs real time (1x)")
     config.addinivalue_line("markers", "system: runs the real SITL process over UDP")

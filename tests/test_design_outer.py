@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from controllers.airframe import DEFAULT_AIRFRAME, load_airframe
-from controllers.design import DesignError, default_attitude_p_gains, design_outer_loops
+from controllers.design import DesignError, default_attitude_p_gains
+from controllers.outer_design import design_outer_loops
 from controllers.position import OuterLoopSpec, default_altitude_gains, default_horizontal_gains
 from controllers.setpoints import TrajectorySetpoint
 from controllers.stack import FlightStack, StackConfig
