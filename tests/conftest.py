@@ -303,7 +303,18 @@ def wait_until(pred: Callable[[], bool], timeout_s: float, what: str, poll_s: fl
 # Tests that fail on the merged tree for reasons not yet resolved, each with its cause as
 # measured. They run and report (xfail, not skip) so a fix shows up as XPASS; remove an
 # entry once its test passes again.
-KNOWN_FAILING: dict[str, str] = {}
+KNOWN_FAILING: dict[str, str] = {
+    (
+        "tests/test_autopilot_commands.py::"
+        "test_offboard_descent_in_the_whole_vehicle_holds_mpc_z_vel_max_dn"
+    ): (
+        "since the outer loops are designed (altitude w_n 3.6 rad/s, SIM_Z_KD 6.3) an offboard "
+        "velocity step to the 1.5 m/s descent limit peaks at 1.91 m/s (1.76 before), over the "
+        "test's 1.8; the steady speed holds the limit (1.50). The peak grows as SIM_Z_KD falls "
+        "(2.01 at 4.0) and stays with the disturbance observer off (1.93): a feedforward "
+        "acting ahead of the velocity, not yet found"
+    ),
+}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

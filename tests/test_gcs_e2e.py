@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from gcs.client import GcsClient
+from gcs.instruments import read
 from gcs.link import UdpLink
 from gcs.sticks import StickStyle
 from gcs.tlog import ConnectionLog, TlogReader
@@ -53,6 +54,8 @@ def flying(tmp_path_factory: pytest.TempPathFactory) -> Iterator[GcsClient]:
             err = proc.communicate(timeout=5)[1].decode(errors="replace")[-2000:]
             pytest.fail(f"no heartbeat from sitl run within {STARTUP_S} s: {err}")
         assert client.wait_for(lambda: client.model.has_home and client.model.gps_fix == "3D", 20)
+        # As a ground station waits for "Ready to fly": the navigation filter converges.
+        assert client.wait_for(lambda: read(client.model).ready, 30), read(client.model).readiness
         yield client
     finally:
         client.close()

@@ -18,6 +18,7 @@ from conftest import ROOT, OffsetAllocator, _child_env
 from test_swarm_system import COUNT, start_swarm
 
 from gcs.fleet import Fleet, FleetLink
+from gcs.instruments import read
 from gcs.trajectories import transit
 from mavcommon.modes import Px4Mode
 
@@ -71,6 +72,8 @@ def test_the_fleet_sees_five_systems_and_a_command_to_one_is_answered_and_obeyed
         # Position mode arms only with sticks: back to hold, then arm and take off.
         hold = fleet.do("hold")[target]
         assert fleet.wait_for(lambda: hold.done, 10.0) and hold.ok, hold.reason
+        # As a ground station waits for "Ready to fly": the navigation filter converges.
+        assert fleet.wait_for(lambda: read(fleet.client(target).model).ready, 30.0)
         arm = fleet.do("arm")[target]
         assert fleet.wait_for(lambda: arm.done and fleet.client(target).model.armed, 15.0), (
             arm.reason
@@ -125,7 +128,9 @@ def test_a_trajectory_sent_to_all_is_flown_in_formation_offset_by_each_spawn_pos
 
         def ready() -> bool:
             return len(fleet.sysids) == count and all(
-                fleet.client(s).model.has_home and fleet.client(s).model.gps_fix == "3D"
+                fleet.client(s).model.has_home
+                and fleet.client(s).model.gps_fix == "3D"
+                and read(fleet.client(s).model).ready  # the navigation filter converged
                 for s in fleet.sysids
             )
 
