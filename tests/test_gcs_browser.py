@@ -2,7 +2,10 @@
 protocol with real pointer events, opens the page, waits for "Ready to fly", arms and
 takes off by clicking, holds the Forward stick button for 3 s (the tlog shows one
 unbroken MANUAL_CONTROL stream), and saves a screenshot of every tab under
-``out/gcs-browser/``."""
+``out/gcs-browser/``. A second flight is an operator's map work: a fence circle and a
+3-waypoint mission clicked on the 3D view and flown, then a clicked point beyond the
+fence confirmed in the dialog, flown to and stopped by the fence with PX4's message on
+the page; every plot holds data on a seconds axis; screenshots in the test's folder."""
 
 from __future__ import annotations
 
@@ -193,5 +196,169 @@ def test_a_browser_arms_takes_off_and_holds_a_stick_button_unbroken(browser_page
         page.tab(name)
         page.screenshot(OUT / f"{name.lower()}.png")
         assert (OUT / f"{name.lower()}.png").stat().st_size > 10_000
+    r = c.land()
+    assert c.wait_for(lambda: r.done, 5)
+
+
+class Operator(Page):
+    """The pointer work of an operator: the 3D canvas, checkboxes, dropdowns, text."""
+
+    def canvas_centre(self) -> tuple[float, float]:
+        r = self.cdp.js(
+            "(() => { const c = [...document.querySelectorAll('canvas')]"
+            ".sort((a, b) => b.width * b.height - a.width * a.height)[0];"
+            " const r = c.getBoundingClientRect();"
+            " return [r.x + r.width / 2, r.y + r.height / 2]; })()"
+        )
+        assert r is not None, "no canvas"
+        return float(r[0]), float(r[1])  # type: ignore[index]
+
+    def click_at(self, x: float, y: float) -> None:
+        self.mouse("mouseMoved", x, y)
+        self.mouse("mousePressed", x, y)
+        self.mouse("mouseReleased", x, y)
+
+    def beside(self, text: str, selector: str) -> tuple[float, float]:
+        """The centre of the ``selector`` element in the row of the label ``text``."""
+        found = self.cdp.js(
+            "(() => { const norm = s => s.replace(/\\s+/g, ' ').trim();"
+            " const l = [...document.querySelectorAll('label, p, div, span')]"
+            f".filter(e => norm(e.innerText || '') == {json.dumps(text)})"
+            ".filter(e => e.offsetParent !== null)"
+            ".sort((a, b) => a.innerText.length - b.innerText.length)[0];"
+            " if (!l) return null; let row = l;"
+            f" while (row && !row.querySelector({json.dumps(selector)})) row = row.parentElement;"
+            f" if (!row) return null; const i = row.querySelector({json.dumps(selector)});"
+            " i.scrollIntoView({block: 'center'}); const r = i.getBoundingClientRect();"
+            " return [r.x + r.width / 2, r.y + r.height / 2]; })()"
+        )
+        assert found is not None, f"no {selector} beside {text!r}"
+        return float(found[0]), float(found[1])  # type: ignore[index]
+
+    def click_label(self, text: str) -> None:
+        """Tick or untick the checkbox beside ``text`` (a click on the box itself)."""
+        self.click_at(*self.beside(text, "input[type=checkbox]"))
+
+    def choose(self, current: str, option: str) -> None:
+        """Open the dropdown showing ``current`` and pick ``option``."""
+        found = self.cdp.js(
+            f"(() => {{ const e = [...document.querySelectorAll('input')]"
+            f".find(i => i.value == {json.dumps(current)} && i.offsetParent !== null);"
+            " if (!e) return null; e.scrollIntoView({block: 'center'});"
+            " const r = e.getBoundingClientRect();"
+            " return [r.x + r.width / 2, r.y + r.height / 2]; })()"
+        )
+        assert found is not None, f"no dropdown showing {current!r}"
+        self.click_at(float(found[0]), float(found[1]))  # type: ignore[index]
+        assert self.wait(
+            "[...document.querySelectorAll('[role=option]')]"
+            f".some(o => o.innerText.trim() == {json.dumps(option)})",
+            5,
+        ), f"no option {option!r}"
+        self.click(option, "[role=option]")
+
+    def text_has(self, needle: str, timeout_s: float = 30.0) -> bool:
+        return self.wait(f"document.body.innerText.includes({json.dumps(needle)})", timeout_s)
+
+
+ENABLED = (
+    "[...document.querySelectorAll('button')]"
+    ".find(b => b.innerText.trim() == {})?.disabled === false"
+)
+ALL_TABS = ("Fly", "Sticks", "Trajectory", "Plan", "Plots", "Params", "Log")
+
+
+def _look_down(view: GcsView, north_m: float, east_m: float, up_m: float) -> None:
+    """A camera high above (north, east): the canvas is then a map of the ground."""
+    for cl in view.server.get_clients().values():
+        with cl.atomic():
+            cl.camera.position = (east_m, north_m - 1.0, up_m)
+            cl.camera.look_at = (east_m, north_m, 0.0)
+
+
+def test_an_operator_flies_to_a_clicked_point_a_clicked_mission_and_into_a_fence(
+    browser_page, tmp_path: Path
+):
+    c, view, page0, _log = browser_page
+    page = Operator(page0.cdp)
+    m = c.model
+    assert page.text_has("Ready to fly", 60), "never ready"
+    # Arming and taking off by clicking is the test above; here they only set the scene.
+    r = c.arm()
+    assert c.wait_for(lambda: r.done, 10) and r.ok, r.summary()
+    r = c.takeoff(5.0)
+    assert c.wait_for(lambda: m.rel_alt_m > 2.5 and m.mode == "AUTO.LOITER", 60), (
+        m.mode, m.rel_alt_m, [q.summary() for q in c.requests[-4:]],
+    )  # fmt: skip
+    assert m.home_ned_m is not None
+    hn, he = float(m.home_ned_m[0]), float(m.home_ned_m[1])
+
+    # A map view: follow camera off (its checkbox), the camera high above home.
+    page.click_label("Follow camera")
+    assert c.wait_for(lambda: not view.follow.value, 5)
+    _look_down(view, hn, he, 90.0)
+    time.sleep(1.0)
+    cx, cy = page.canvas_centre()
+
+    # Plan: a fence circle about home (30 m), three waypoints clicked on the map.
+    page.tab("Plan")
+    page.click("Fence circle about home")
+    page.choose("off", "add waypoint")
+    assert c.wait_for(lambda: view.plan.clicks.value == "add waypoint", 5)
+    time.sleep(1.5)  # the page learns that the scene now listens for clicks
+    for k, (dx, dy) in enumerate([(0, -50), (50, -50), (50, 0)]):
+        page.click_at(cx + dx, cy + dy)
+        assert c.wait_for(lambda k=k: len(view.plan.draft.waypoints) == k + 1, 10), k
+    legs = [np.array(w[:2]) for w in view.plan.draft.waypoints]
+    # North is up on the map, east to the right: the clicks went where they were made.
+    assert legs[0][0] > hn + 2 and abs(legs[0][1] - he) < 2, legs
+    assert legs[1][1] > he + 2 and legs[2][0] < legs[1][0] - 2, legs
+    assert all(float(np.linalg.norm(p - (hn, he))) < 25 for p in legs), legs
+    page.screenshot(tmp_path / "plan-draft.png")
+    page.click("Fly the plan")
+    assert c.wait_for(lambda: m.mode == "AUTO.MISSION", 30), (m.mode, c.requests[-1].summary())
+    for k, p in enumerate(legs):
+        ok = c.wait_for(lambda p=p: float(np.linalg.norm(m.pos_ned_m[:2] - p)) < 1.5, 60)
+        assert ok, f"never near waypoint {k + 1} at {p}; at {m.pos_ned_m[:2]}"
+    page.tab("Fly")
+    page.click("Hold")
+    assert c.wait_for(lambda: m.mode == "AUTO.LOITER", 10), m.mode
+
+    # Fly to a clicked point beyond the fence: the dialog asks, the vehicle goes, the
+    # fence stops it with PX4's message on the page.
+    page.click_label("Click the ground to fly there")
+    ok = c.wait_for(lambda: bool(view.fly.click_to_fly.value), 5)
+    assert ok, view.plan.clicks.value
+    _look_down(view, hn, he, 90.0)
+    time.sleep(1.5)
+    page.click_at(cx, cy - 240)  # north, clear of the panel on the right
+    assert page.text_has("Fly to ", 10), "no confirmation dialog"
+    page.screenshot(tmp_path / "fly-there.png")
+    page.click("Fly there")
+    assert c.wait_for(lambda: float(m.pos_ned_m[0] - hn) > 10.0, 40), m.pos_ned_m
+    assert c.wait_for(lambda: any("Geofence violated" in s.text for s in m.statustexts), 60)
+    assert page.text_has("Geofence violated", 20), "the breach is not on the page"
+    assert c.wait_for(lambda: m.mode == "AUTO.LOITER", 10), m.mode
+    page.screenshot(tmp_path / "fence-breach.png")
+
+    # Plots: every chart holds finite samples on a seconds axis (seconds before now).
+    page.tab("Plots")
+    time.sleep(1.0)
+    pl = view.plots
+    charts = {"rates": pl.p_rates, "attitude": pl.p_att, "position": pl.p_pos,
+              "motors": pl.p_motors, "battery": pl.p_batt}  # fmt: skip
+    assert page.cdp.js("document.querySelectorAll('.uplot').length") == len(charts)
+    for name, chart in charts.items():
+        t = np.asarray(chart.data[0], float)
+        ys = [np.asarray(y, float) for y in chart.data[1:]]
+        assert len(t) > 10 and np.all(np.isfinite(t)) and t.max() <= 0.0 < -t.min(), name
+        assert any(np.isfinite(y).sum() > 10 for y in ys), f"{name}: no data"
+        x_series, x_scale = dict(chart.series[0]), dict(chart.scales["x"])
+        assert x_series["label"] == "t (s)" and x_scale["time"] is False, name
+
+    for name in ALL_TABS:
+        page.tab(name)
+        page.screenshot(tmp_path / f"{name.lower()}.png")
+        assert (tmp_path / f"{name.lower()}.png").stat().st_size > 10_000
     r = c.land()
     assert c.wait_for(lambda: r.done, 5)
