@@ -375,7 +375,7 @@ def _serve(
     from gcs.tlog import ConnectionLog
 
     log = None if args.no_log else ConnectionLog(args.logs, time.time)
-    client = GcsClient(link, log=log, param_meta=param_meta)
+    client = GcsClient(link, log=log, param_meta=param_meta, stream_truth=True)
     try:
         if getattr(args, "gamepad", None):
             client.attach_gamepad(open_gamepad(args.gamepad))

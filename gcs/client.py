@@ -74,6 +74,7 @@ OFFBOARD_REFUSAL_PREFIX = "Offboard:"
 DEFAULT_HOVER_THRUST = 0.5
 TRANSIT_SPEED_M_S = 1.0
 GAMEPAD_KEEP_S = 0.3  # a gamepad reading holds the sticks this long (read at 25 Hz)
+TRUTH_INTERVAL_US = 100_000.0  # SIM_STATE at 10 Hz: the error plot and the faint truth
 
 
 class FlyVia(enum.Enum):
@@ -152,6 +153,7 @@ class GcsClient:
         sysid: int | None = None,
         plot_window_s: float = 60.0,
         param_meta: ParamMetadata | None = None,
+        stream_truth: bool = False,
     ) -> None:
         self.link = link
         self.param_meta = param_meta
@@ -191,6 +193,9 @@ class GcsClient:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._params_requested = False
+        # A simulator's truth (SIM_STATE, not streamed by default) for the estimate-vs-
+        # truth view, asked for once connected; the page asks, a script need not.
+        self._truth_requested = not stream_truth
         self._param_revision = 0
         self.listeners: list[Callable[[Any, float], None]] = []
 
@@ -289,6 +294,15 @@ class GcsClient:
         if not self._params_requested:
             self._params_requested = True
             self.params.request_list()
+        if not self._truth_requested:
+            # A real vehicle refuses or ignores it, and the view stays empty.
+            self._truth_requested = True
+            self.commands.command_long(
+                "stream the simulator's truth (SIM_STATE)",
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                (float(mavlink.MAVLINK_MSG_ID_SIM_STATE), TRUTH_INTERVAL_US),
+                t,
+            )
 
     def start(self) -> None:
         if self._thread is not None:

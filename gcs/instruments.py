@@ -13,6 +13,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -67,6 +68,8 @@ class Instruments:
     link_quality_pct: float
     ready: bool
     readiness: str
+    estimator: str = "–"  # the filter's health, or "–" when the vehicle reports none
+    estimator_level: Level = Level.UNKNOWN
 
 
 def euler_deg(q_wxyz: np.ndarray) -> tuple[float, float, float]:
@@ -161,4 +164,17 @@ def read(model: VehicleModel) -> Instruments:
         link_quality_pct=model.link_quality_pct,
         ready=ready,
         readiness=line,
+        **_estimator(model),
     )
+
+
+def _estimator(model: VehicleModel) -> dict[str, Any]:
+    if not model.estimator_seen:
+        return {}
+    problems = model.estimator_problems
+    h, v = model.estimator_accuracy_m
+    text = f"OK · ±{h:.1f} m / ±{v:.1f} m" if not problems else ", ".join(problems)
+    err = model.est_error_ned_m
+    if np.all(np.isfinite(err)):
+        text += f" · {float(np.linalg.norm(err)):.2f} m off truth"
+    return {"estimator": text, "estimator_level": Level.CRITICAL if problems else Level.OK}

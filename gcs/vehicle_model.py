@@ -26,6 +26,18 @@ HEARTBEAT_TIMEOUT_S = 3.0
 CRASH_SPEED_M_S = 3.0
 IMPACT_WINDOW_S = 3.0  # the land detector takes a while to say ON_GROUND
 STATUSTEXT_KEEP = 200
+# WGS-84 equatorial radius: estimate-minus-truth is a few metres, so a local flat earth
+# at the truth's latitude is exact to well under a millimetre.
+EARTH_RADIUS_M = 6378137.0
+# ESTIMATOR_STATUS_FLAGS a navigation solution needs, and the two that condemn it.
+ESTIMATOR_NEEDED = {
+    1: "attitude",
+    2: "horizontal velocity",
+    4: "vertical velocity",
+    16: "horizontal position",
+    32: "vertical position",
+}
+ESTIMATOR_FAULTS = {1024: "GPS glitch", 2048: "accelerometer error"}
 
 # Modes a pilot may select from the mode list (the vehicle enters the rest itself).
 SELECTABLE_MODES = tuple(
@@ -174,6 +186,17 @@ class VehicleModel:
     # The autopilot's boot clock (its telemetry's time_boot_ms), which offboard
     # trajectories are paced by.
     vehicle_clock: VehicleClock = field(default_factory=VehicleClock)
+    # The navigation filter's own report (ESTIMATOR_STATUS) and, from a simulator, the
+    # truth it estimates (SIM_STATE): the truth in the local frame is the estimate minus
+    # estimate-minus-truth, taken between the two geodetic positions.
+    estimator_seen: bool = False
+    estimator_flags: int = 0
+    estimator_ratios: dict[str, float] = field(default_factory=dict)
+    estimator_accuracy_m: tuple[float, float] = (math.nan, math.nan)  # horizontal, vertical
+    truth_pos_ned_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    truth_q_wxyz: np.ndarray | None = None
+    est_error_ned_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    _global_t_s: float = math.nan
 
     def __post_init__(self) -> None:
         w = self.plot_window_s
@@ -182,6 +205,7 @@ class VehicleModel:
         self.series_position = TimeSeries(6, w)  # n e d measured, n e d reference
         self.series_motors = TimeSeries(4, w)
         self.series_battery = TimeSeries(2, w)  # V, %
+        self.series_est_error = TimeSeries(4, w)  # |Δ|, Δn, Δe, Δd: estimate − truth (m)
 
     # -- state -----------------------------------------------------------------------
 
@@ -318,6 +342,55 @@ class VehicleModel:
         self.lon_deg = units.e7_to_deg(m.lon)
         self.alt_amsl_m = units.mm_to_m(m.alt)
         self.rel_alt_m = units.mm_to_m(m.relative_alt)
+        self._global_t_s = t_s
+
+    def _on_sim_state(self, m: Any, t_s: float) -> None:
+        lat, lon, alt = float(m.lat), float(m.lon), float(m.alt)
+        lat_int = getattr(m, "lat_int", 0) or 0
+        if lat_int:  # the degE7 integers carry more digits than the float32 degrees
+            lat, lon = units.e7_to_deg(lat_int), units.e7_to_deg(m.lon_int)
+        self.truth_q_wxyz = np.array([m.q1, m.q2, m.q3, m.q4], dtype=float)
+        if not (math.isfinite(self.lat_deg) and np.all(np.isfinite(self.pos_ned_m))):
+            return
+        # The estimate was received a moment before (its own stream): carried forward on
+        # its velocity to this instant, so a fast vehicle's stream phase is not an error.
+        age_s = t_s - self._global_t_s if math.isfinite(self._global_t_s) else 0.0
+        ahead = np.nan_to_num(self.vel_ned_m_s) * min(max(age_s, 0.0), 0.2)
+        rad = math.pi / 180.0
+        err = np.array(
+            [
+                (self.lat_deg - lat) * rad * EARTH_RADIUS_M + ahead[0],
+                (self.lon_deg - lon) * rad * EARTH_RADIUS_M * math.cos(lat * rad) + ahead[1],
+                -(self.alt_amsl_m - alt) + ahead[2],
+            ]
+        )
+        self.est_error_ned_m = err
+        self.truth_pos_ned_m = self.pos_ned_m + ahead - err
+        e = err.tolist()
+        self.series_est_error.append(t_s, (float(np.linalg.norm(err)), e[0], e[1], e[2]))
+
+    def _on_estimator_status(self, m: Any, t_s: float) -> None:
+        self.estimator_seen = True
+        self.estimator_flags = int(m.flags)
+        self.estimator_ratios = {
+            "vel": float(m.vel_ratio),
+            "pos": float(m.pos_horiz_ratio),
+            "hgt": float(m.pos_vert_ratio),
+            "mag": float(m.mag_ratio),
+        }
+        self.estimator_accuracy_m = (float(m.pos_horiz_accuracy), float(m.pos_vert_accuracy))
+
+    @property
+    def estimator_problems(self) -> list[str]:
+        """What the filter says is wrong: solutions missing, faults raised, innovations
+        failing their gate (a test ratio above 1, as PX4's EKF2 rejects them)."""
+        if not self.estimator_seen:
+            return []
+        flags = self.estimator_flags
+        out = [f"no {name}" for bit, name in ESTIMATOR_NEEDED.items() if not flags & bit]
+        out += [name for bit, name in ESTIMATOR_FAULTS.items() if flags & bit]
+        out += [f"{k} test ratio {v:.1f}" for k, v in self.estimator_ratios.items() if v > 1.0]
+        return out
 
     def _on_attitude_quaternion(self, m: Any, t_s: float) -> None:
         self.q_wxyz = np.array([m.q1, m.q2, m.q3, m.q4])

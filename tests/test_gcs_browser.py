@@ -97,7 +97,8 @@ def browser_page(
 ) -> Iterator[tuple[GcsClient, GcsView, Page, ConnectionLog]]:
     sp = sitl_factory(speed=1.0, params={"MIS_TAKEOFF_ALT": 3.0})
     log = ConnectionLog(tmp_path, time.time)
-    client = GcsClient(UdpLink(parse_endpoint(f"udpin://127.0.0.1:{sp.gcs_port}")), log=log)
+    link = UdpLink(parse_endpoint(f"udpin://127.0.0.1:{sp.gcs_port}"))
+    client = GcsClient(link, log=log, stream_truth=True)  # as the gcs command's page
     client.start()
     view = GcsView(client, host="127.0.0.1", port=0)
     view.start()
@@ -346,7 +347,8 @@ def test_an_operator_flies_to_a_clicked_point_a_clicked_mission_and_into_a_fence
     time.sleep(1.0)
     pl = view.plots
     charts = {"rates": pl.p_rates, "attitude": pl.p_att, "position": pl.p_pos,
-              "motors": pl.p_motors, "battery": pl.p_batt}  # fmt: skip
+              "motors": pl.p_motors, "battery": pl.p_batt,
+              "estimate - truth": pl.p_est}  # fmt: skip
     assert page.cdp.js("document.querySelectorAll('.uplot').length") == len(charts)
     for name, chart in charts.items():
         t = np.asarray(chart.data[0], float)

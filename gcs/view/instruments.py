@@ -74,6 +74,10 @@ def render(i: Instruments) -> str:
         ),
         ("GPS", f"{i.gps_fix} · {i.gps_sats} sats · HDOP {_num(i.gps_hdop, 1)}"),
         (
+            "Estimator",
+            f'<span style="color:{LEVEL_COLOURS[i.estimator_level]}">{i.estimator}</span>',
+        ),
+        (
             "Link",
             f"{_num(i.link_quality_pct, 1, ' %')} ({i.packets_received} rx, {i.packets_lost} lost)",
         ),

@@ -1,4 +1,5 @@
-"""Plots tab: body rates, attitude, position, motors, battery (and the ghost's offset).
+"""Plots tab: body rates, attitude, position, motors, battery, the navigation estimate's
+error against a simulator's truth (and the ghost's offset).
 
 uPlot charts fed from the model's ring buffers at ``PLOT_RATE_HZ``. The time axis is
 seconds before now (the cursor, in a replay), not uPlot's default epoch dates. A
@@ -87,6 +88,9 @@ class PlotsPanel:
         self.p_pos = self._plot("Position NED (m)", position, min_span=1.0)
         self.p_motors = self._plot("Motor commands", ("m1", "m2", "m3", "m4"), min_span=0.1)
         self.p_batt = self._plot("Battery (V)", ("V",), min_span=0.5)
+        # From a simulator that sends its truth (SIM_STATE); empty otherwise.
+        est = ("|Δ|", "Δn", "Δe", "Δd")
+        self.p_est = self._plot("Estimate − truth (m)", est, min_span=0.2)
         ghost = ("|Δ|", "Δn", "Δe", "Δd")
         self.p_ghost = self._plot("Position − ghost (m)", ghost, 0.2) if has_ghost else None
 
@@ -152,6 +156,7 @@ class PlotsPanel:
         put(self.p_pos, m.series_position)
         put(self.p_motors, m.series_motors)
         put(self.p_batt, m.series_battery, cols=1)
+        put(self.p_est, m.series_est_error)
         g = snap.ghost
         if self.p_ghost is not None and g is not None:
             t, d = g.diff_t_s, g.diff_ned_m

@@ -33,6 +33,7 @@ NORTH_ARROW_M = 2.0
 ARM_LENGTH_M = 0.25
 PATH_POINTS = 4000
 GHOST_RGB = (255, 140, 0)
+TRUTH_RGB = (150, 150, 150)
 PATH_RGB = (120, 170, 230)
 
 
@@ -181,6 +182,10 @@ class Scene:
         )
         self.mission.visible = False
         self.ghost: viser.FrameHandle | None = None
+        # The simulator's true pose (SIM_STATE), faint, where the estimate is drawn solid.
+        self.truth = scene.add_frame("/truth", axes_length=0.12, axes_radius=0.004)
+        scene.add_box("/truth/body", TRUTH_RGB, (0.14, 0.10, 0.06), opacity=0.3)
+        self.truth.visible = False
         self._last_ref: Trajectory | None = None
         self._last_mission: Trajectory | None = None
         self._generation = 0
@@ -240,6 +245,14 @@ class Scene:
                 self.clear_trail()
                 self.mission.points = enu_path(snap.mission.pos_ned_m[::25])
                 self.mission.visible = True
+        truth = m.truth_pos_ned_m
+        shown = bool(np.all(np.isfinite(truth)))
+        if shown != self.truth.visible:
+            self.truth.visible = shown
+        if shown:
+            self.truth.position = enu(truth)
+            if m.truth_q_wxyz is not None:
+                self.truth.wxyz = quat_frd_ned_to_flu_enu(m.truth_q_wxyz)
         if self.ghost is not None and snap.ghost is not None:
             g = snap.ghost
             self.ghost.visible = g.pos_ned_m is not None
