@@ -308,11 +308,14 @@ KNOWN_FAILING: dict[str, str] = {
         "tests/test_autopilot_commands.py::"
         "test_offboard_descent_in_the_whole_vehicle_holds_mpc_z_vel_max_dn"
     ): (
-        "since the outer loops are designed (altitude w_n 3.6 rad/s, SIM_Z_KD 6.3) an offboard "
-        "velocity step to the 1.5 m/s descent limit peaks at 1.91 m/s (1.76 before), over the "
-        "test's 1.8; the steady speed holds the limit (1.50). The peak grows as SIM_Z_KD falls "
-        "(2.01 at 4.0) and stays with the disturbance observer off (1.93): a feedforward "
-        "acting ahead of the velocity, not yet found"
+        "an offboard velocity step to the 1.5 m/s descent limit peaks at 1.91 m/s (1.76 "
+        "before the outer-loop redesign), over the test's 1.8; the steady speed holds the "
+        "limit (1.50). Cause measured: the vertical rotor-drag feedforward (1.6 m/s^2 at "
+        "1.5 m/s, stepped in with the reference velocity) holds the thrust at its minimum "
+        "longer (0.17 s against 0.12 s) and the motor lag overshoots on recovery; with it "
+        "off the peak is 1.73 (observer off too: 1.76). Fix to decide: the feedforward on "
+        "the reachable velocity, or "
+        "a slew limit on velocity setpoints (MPC_ACC_DOWN_MAX)"
     ),
 }
 
