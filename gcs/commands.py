@@ -41,10 +41,12 @@ NAN = math.nan
 Send = Callable[[Any], None]
 
 
-def recent_warning(model: VehicleModel, t_s: float) -> str:
-    """The latest warning-or-worse STATUSTEXT of the last second: a refusal's reason."""
+def recent_warning(model: VehicleModel, t_s: float, since_s: float = -math.inf) -> str:
+    """The latest warning-or-worse STATUSTEXT of the last second, and not older than
+    ``since_s`` (when the request was first sent: a text from before it answers something
+    else, such as the previous refusal), as a refusal's reason."""
     for st in reversed(model.statustexts):
-        if t_s - st.t_s > REASON_WINDOW_S:
+        if t_s - st.t_s > REASON_WINDOW_S or st.t_s < since_s:
             break
         if st.severity <= Severity.WARNING:
             return st.text
@@ -276,7 +278,7 @@ class CommandSender:
         outcome = _ACK_OUTCOME.get(msg.result, Outcome.FAILED)
         reason = ""
         if outcome is not Outcome.ACCEPTED:
-            reason = recent_warning(self._model, t_s)
+            reason = recent_warning(self._model, t_s, req.t_start_s)
             self._recent_refusals.append((t_s, req))
         req.finish(outcome, t_s, reason)
 
@@ -365,7 +367,7 @@ class ParamClient:
         if ex.value is None or echoed is None or same_param_value(ex.param_type, ex.value, echoed):
             req.finish(Outcome.ACCEPTED, t_s, "")
         else:
-            said = recent_warning(self._model, t_s)
+            said = recent_warning(self._model, t_s, req.t_start_s)
             req.finish(
                 Outcome.DENIED,
                 t_s,

@@ -164,6 +164,22 @@ def test_denied_carries_the_statustext_reason_sent_with_it():
     assert r.outcome is Outcome.DENIED and r.reason == "Arming denied: no GPS fix"
 
 
+def test_a_refusal_does_not_take_the_reason_of_a_text_sent_before_it_was_asked():
+    c, link, clock = _client()
+    # The previous refusal's reason, 0.3 s before the arm: inside the reason window.
+    link.inject(mavlink.MAVLink_statustext_message(3, b"SIM_ATT_CTRL: 9 outside [0, 2]"))
+    c.step()
+    _advance(c, clock, 0.3)
+    r = c.do("arm")
+    link.inject(_ack(400, mavlink.MAV_RESULT_DENIED))
+    c.step()
+    assert r.outcome is Outcome.DENIED and r.reason == ""
+    # Its own reason, arriving just after the ACK, is still attached.
+    link.inject(mavlink.MAVLink_statustext_message(3, b"Arming denied: estimator aligning"))
+    c.step()
+    assert r.reason == "Arming denied: estimator aligning"
+
+
 def test_unanswered_command_is_retried_three_times_then_timed_out():
     c, link, clock = _client()
     r = c.do("disarm")
