@@ -112,7 +112,12 @@ def test_gps_glitch_of_20_m_is_rejected_and_gps_off_dead_reckons_then_lands(
                 failure.inject(FailureUnit.SENSOR_GPS, FailureType.WRONG, 0), 10.0
             )
             moved = 0.0
-            t_end = time.monotonic() + 4.0 / SPEED
+            # 2.5 simulated seconds of the glitch: long enough for a filter that followed
+            # it to have moved metres (GPS at 10 Hz), and well inside the filter's 5 s
+            # no-aiding timeout, past which it gives the position up ("GPS lost", then
+            # LAND). With 4 s the polls and the next injection's round trip on a loaded
+            # machine ran past 5 simulated seconds once.
+            t_end = time.monotonic() + 2.5 / SPEED
             while time.monotonic() < t_end:
                 n, e = await north_east(tel)
                 moved = max(moved, math.hypot(n - n0, e - e0))
