@@ -258,6 +258,12 @@ class Operator(Page):
         ), f"no option {option!r}"
         self.click(option, "[role=option]")
 
+    def type_into(self, label: str, text: str) -> None:
+        """Replace the text of the input beside ``label`` with ``text``, as typed keys."""
+        self.click_at(*self.beside(label, "input"))
+        self.cdp.js("document.activeElement && document.activeElement.select()")
+        self.cdp.call("Input.insertText", text=text)
+
     def text_has(self, needle: str, timeout_s: float = 30.0) -> bool:
         return self.wait(f"document.body.innerText.includes({json.dumps(needle)})", timeout_s)
 
@@ -364,3 +370,48 @@ def test_an_operator_flies_to_a_clicked_point_a_clicked_mission_and_into_a_fence
         assert (tmp_path / f"{name.lower()}.png").stat().st_size > 10_000
     r = c.land()
     assert c.wait_for(lambda: r.done, 5)
+
+
+def test_a_parameter_typed_in_the_browser_is_written_and_the_page_shows_the_vehicles_value(
+    browser_page,
+):
+    c, view, page, _log = browser_page
+    op = Operator(page.cdp)
+    m = c.model
+    name = "MPC_XY_VEL_MAX"
+    assert op.text_has("Ready to fly", 60), "never ready"
+    assert c.wait_for(lambda: name in m.params, 30), "parameters never arrived"
+    old = float(m.params[name].value)
+    new = 7.25 if old != 7.25 else 6.5
+    op.tab("Params")
+    assert op.wait(
+        "[...document.querySelectorAll('button')]"
+        ".some(b => b.innerText.trim() == 'Write' && b.offsetParent !== null)",
+        10,
+    ), "the Params tab did not open"
+    op.type_into("Search", name)
+    assert c.wait_for(lambda: view.params.selected == name, 10), view.params.selected
+    # The page first puts the vehicle's value in the box; typing before it lands would be
+    # overwritten by it.
+    shown = json.dumps(str(view.params.p_value.value))
+    assert op.wait(
+        f"[...document.querySelectorAll('input')].some(i => i.value == {shown}"
+        " && i.offsetParent !== null)",
+        10,
+    ), f"the box never showed {shown}"
+    op.type_into("Value", f"{new:g}")
+    assert c.wait_for(lambda: str(view.params.p_value.value) == f"{new:g}", 10), (
+        view.params.p_value.value
+    )
+    op.click("Write")
+    # The vehicle's PARAM_VALUE echo is what the table and the box then show.
+    assert c.wait_for(lambda: float(m.params[name].value) == new, 15), m.params[name]
+    assert op.wait(
+        f"[...document.querySelectorAll('td')].some(td => td.innerText.trim() == '{new:g}')",
+        15,
+    ), "the parameter table does not show the written value"
+    assert op.wait(
+        "[...document.querySelectorAll('input')]"
+        f".some(i => i.value == '{new:g}' && i.offsetParent !== null)",
+        10,
+    )
