@@ -18,6 +18,7 @@ import pytest
 
 from gcs import plan as qgc
 from gcs.client import GcsClient
+from gcs.instruments import read
 from gcs.link import UdpLink, parse_endpoint
 from gcs.plan_draft import DraftError, Home, PlanDraft
 from gcs.view import GcsView
@@ -237,6 +238,8 @@ def test_a_mission_clicked_on_the_page_uploads_downloads_and_flies(live):
     assert c.wait_for(lambda: c.vehicle_plan is not None, 30), [r.summary() for r in c.requests]
     got = _held(c)
     assert got is not None and [it.command for it in got.items] == [22, 16, 16, 16, 20]
+    # As an operator waits for "Ready to fly": the navigation filter converges first.
+    assert c.wait_for(lambda: read(c.model).ready, 30), read(c.model).readiness
     r = c.arm()
     assert c.wait_for(lambda: r.done, 5) and r.ok, r.summary()
     browser.press(panel.btn_fly)
