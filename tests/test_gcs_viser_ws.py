@@ -24,6 +24,7 @@ import viser
 from websockets.sync.client import connect
 
 from gcs.client import GcsClient
+from gcs.instruments import read
 from gcs.link import UdpLink, parse_endpoint
 from gcs.sticks import StickStyle
 from gcs.view import GcsView
@@ -100,6 +101,8 @@ def page(sitl_factory: SitlFactory) -> Iterator[tuple[GcsClient, GcsView, Browse
     try:
         assert client.wait_for(lambda: client.model.connected, 60), "no vehicle"
         assert client.wait_for(lambda: client.model.gps_fix == "3D", 30), "no GPS fix"
+        # As an operator waits for "Ready to fly": the navigation filter converges first.
+        assert client.wait_for(lambda: read(client.model).ready, 30), read(client.model).readiness
         browser = BrowserStandIn(view.port)
         assert client.wait_for(lambda: browser.frames > 0, 20), "the page sent nothing"
         yield client, view, browser
