@@ -22,7 +22,6 @@ each client's own for its state).
 from __future__ import annotations
 
 import math
-import select
 import threading
 import time
 from collections.abc import Callable
@@ -44,7 +43,6 @@ from mavcommon.tlog import LINK_RECEIVED, LINK_SENT
 Msg = Any
 # Beyond system id 254 there is nothing to address (255 is the ground station's).
 MAX_SYSTEMS = 254
-_RECV_BYTES = 65535
 
 
 class FleetError(ValueError):
@@ -108,15 +106,7 @@ class FleetLink(UdpLink):
 
     def poll(self, now_s: float, timeout_s: float = 0.0) -> list[Msg]:
         out: list[Msg] = []
-        if timeout_s > 0:
-            select.select([self._sock], [], [], timeout_s)
-        while True:
-            try:
-                data, addr = self._sock.recvfrom(_RECV_BYTES)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                continue  # an earlier ICMP unreachable reported on this recv
+        for data, addr in self._datagrams(timeout_s):
             msgs = self._decode(data)
             for m in msgs:
                 src = m.get_srcSystem()

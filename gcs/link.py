@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import select
 import socket
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -204,18 +204,23 @@ class UdpLink(_CodecLink):
             return False
         return True
 
-    def poll(self, now_s: float, timeout_s: float = 0.0) -> list[Msg]:
-        out: list[Msg] = []
+    def _datagrams(self, timeout_s: float) -> Iterator[tuple[bytes, tuple[str, int]]]:
+        """Every datagram waiting now (after waiting up to ``timeout_s`` for the first)."""
         if timeout_s > 0:
             select.select([self._sock], [], [], timeout_s)
         while True:
             try:
                 data, addr = self._sock.recvfrom(_RECV_BYTES)
             except (BlockingIOError, InterruptedError):
-                break
+                return
             except OSError:
                 # Linux reports an earlier ICMP unreachable on the next recv; ignore it.
                 continue
+            yield data, addr
+
+    def poll(self, now_s: float, timeout_s: float = 0.0) -> list[Msg]:
+        out: list[Msg] = []
+        for data, addr in self._datagrams(timeout_s):
             if self.endpoint.mode == "udpin":
                 self._peer = addr
             out.extend(self._decode(data))
